@@ -1,0 +1,171 @@
+"""Every fixed-point format of the VISA+ datapath, defined once.
+
+Both ``hdl/`` and ``model/`` take their widths from here: a unit's parameter object
+(``model/<unit>.py``) is built from these defaults, validated, and handed to the
+Amaranth component of the same name, which derives every port shape from it.
+
+Conventions, for every format in the project
+--------------------------------------------
+* A format is ``Fixed(width, frac, signed)``: the integer *code* ``c`` stands for the
+  real value ``c * 2**-frac``. Signed formats are two's complement.
+  Names follow the Q notation: ``S2.14`` is signed, 16 bits, 14 of them fraction
+  (range [-2, 2)); ``UQ1.15`` is unsigned, 16 bits, 15 of them fraction (range [0, 2)).
+* Rounding, wherever bits are dropped: to nearest, ties away from zero
+  (:func:`round_shift`). It is symmetric, so ``f(-x) == -f(x)`` holds for odd
+  functions (the arctan ROM, the face coordinates, the reflected ray).
+* Saturation: a result outside its format is clamped to the nearest end of the range
+  and, where the unit has one, a flag says so. Nothing in the datapath wraps.
+* Every multiplier has operands of at most 18 bits each (one ECP5 MULT18X18D, which
+  takes signed or unsigned 18-bit operands); units validate their widths against it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "DSP_OPERAND_BITS",
+    "Fixed",
+    "round_shift",
+    "saturate",
+    "check_width",
+    "VECTOR",
+    "FACE_COORD",
+    "PHONG_X",
+    "PHONG_N",
+    "PHONG_Y",
+    "RECIP_IN",
+    "RECIP_MANT",
+    "RAY_MANT",
+]
+
+#: Widest multiplier operand that fits one ECP5 MULT18X18D.
+DSP_OPERAND_BITS = 18
+
+
+@dataclass(frozen=True)
+class Fixed:
+    """A fixed-point number format: code ``c`` means ``c * 2**-frac``."""
+
+    width: int
+    frac: int
+    signed: bool
+
+    def __post_init__(self):
+        for name in ("width", "frac"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool):
+                raise TypeError(f"Fixed.{name} must be an int, not {value!r}")
+        if not isinstance(self.signed, bool):
+            raise TypeError(f"Fixed.signed must be a bool, not {self.signed!r}")
+        if self.width < 1 + self.signed:
+            raise ValueError(f"Fixed.width must be at least {1 + self.signed}, not {self.width}")
+
+    @property
+    def min_code(self) -> int:
+        return -(1 << (self.width - 1)) if self.signed else 0
+
+    @property
+    def max_code(self) -> int:
+        return (1 << (self.width - 1)) - 1 if self.signed else (1 << self.width) - 1
+
+    @property
+    def ulp(self) -> float:
+        return 2.0 ** -self.frac
+
+    @property
+    def int_bits(self) -> int:
+        """Integer bits, sign bit excluded."""
+        return self.width - self.frac - self.signed
+
+    def __str__(self) -> str:
+        return f"{'S' if self.signed else 'UQ'}{self.int_bits}.{self.frac}"
+
+    def describe(self) -> str:
+        lo = self.min_code * self.ulp
+        hi = self.max_code * self.ulp
+        kind = "signed" if self.signed else "unsigned"
+        return f"{self} ({self.width}-bit {kind}, ulp 2^-{self.frac}, range [{lo:g}, {hi:g}])"
+
+    def to_float(self, codes) -> np.ndarray:
+        return np.asarray(codes, dtype=np.float64) * self.ulp
+
+    def from_float(self, values, *, clamp: bool = False) -> np.ndarray:
+        """Nearest code (ties away from zero); out of range raises unless ``clamp``."""
+        scaled = np.asarray(values, dtype=np.float64) * (1 << self.frac)
+        codes = np.sign(scaled) * np.floor(np.abs(scaled) + 0.5)
+        if clamp:
+            codes = np.clip(codes, self.min_code, self.max_code)
+        elif np.any(codes < self.min_code) or np.any(codes > self.max_code):
+            bad = np.asarray(values, dtype=np.float64).ravel()[
+                ((codes < self.min_code) | (codes > self.max_code)).ravel()][0]
+            raise ValueError(f"value {bad!r} is outside format {self.describe()}")
+        return codes.astype(np.int64)
+
+    def check_codes(self, codes, what: str = "value") -> np.ndarray:
+        """Raise ``ValueError`` if any code does not fit this format."""
+        codes = np.asarray(codes)
+        if codes.size and (codes.min() < self.min_code or codes.max() > self.max_code):
+            raise ValueError(
+                f"{what} has codes in [{codes.min()}, {codes.max()}], outside "
+                f"[{self.min_code}, {self.max_code}] of format {self.describe()}")
+        return codes
+
+
+def round_shift(x, shift):
+    """``x / 2**shift`` rounded to nearest, ties away from zero, on integer arrays.
+
+    ``shift`` may be an array (one shift per element) and may be 0. Works on int64
+    arrays and on object arrays of Python ints (for products wider than 63 bits).
+    """
+    x = np.asarray(x)
+    shift = np.asarray(shift)
+    one = np.ones_like(x)
+    half = np.where(shift > 0, one << np.maximum(shift - 1, 0), 0)
+    neg = (x < 0).astype(x.dtype) if x.dtype != object else np.where(x < 0, 1, 0)
+    return (x + half - np.where(shift > 0, neg, 0)) >> shift
+
+
+def saturate(x, fmt: Fixed):
+    """Clamp integer codes to ``fmt``; returns (codes, overflowed)."""
+    x = np.asarray(x)
+    over = (x < fmt.min_code) | (x > fmt.max_code)
+    return np.clip(x, fmt.min_code, fmt.max_code), over
+
+
+def check_width(name: str, value, *, lo: int, hi: int) -> int:
+    """Validate an integer width parameter with a message naming it and its range."""
+    if not isinstance(value, int) or isinstance(value, bool):
+        raise TypeError(f"{name} must be an int, not {type(value).__name__} {value!r}")
+    if not lo <= value <= hi:
+        raise ValueError(f"{name} must be in [{lo}, {hi}], not {value}")
+    return value
+
+
+# The project's named formats (defaults). Units derive the rest of their widths from
+# their own parameters, documented in each unit's module.
+
+#: Direction vectors in world coordinates (normal N, N' after bump, eye vector E).
+#: One integer bit above the sign, so an unnormalised N + A P up to |2| fits.
+VECTOR = Fixed(16, 14, True)  # S1.14, range [-2, 2)
+
+#: Cube-face coordinate minor/|major|, and the arctan ROM's input and output: [-1, 1].
+FACE_COORD = Fixed(16, 14, True)  # S1.14, so that both -1 and +1 are exact
+
+#: DirectPhong base x = cos(angle) in [0, 1]; codes above 1.0 saturate to 1.0.
+PHONG_X = Fixed(16, 15, False)  # UQ1.15
+#: DirectPhong exponent n in [0, 128], step 1/16; codes above 128 saturate to 128.
+PHONG_N = Fixed(12, 4, False)  # UQ8.4
+#: DirectPhong result x**n in [0, 1].
+PHONG_Y = Fixed(16, 15, False)  # UQ1.15
+
+#: Reciprocal divider input: an unsigned integer code Q (a q = 1/w with F fraction bits
+#: is the code Q = q * 2**F; the result then carries an extra 2**F, see reciprocal.py).
+RECIP_IN = Fixed(24, 0, False)
+#: Reciprocal divider output mantissa, in [1, 2): 1/Q = mant * 2**exp.
+RECIP_MANT = Fixed(18, 17, False)  # UQ1.17
+
+#: Reflected ray R, block floating point: three signed mantissas sharing one exponent.
+RAY_MANT = Fixed(18, 0, True)

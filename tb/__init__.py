@@ -1,0 +1,1 @@
+"""Verification support shared by the Amaranth-simulator tests and the cocotb benches."""

@@ -1,0 +1,99 @@
+"""Cycle-by-cycle cross-check of a stream unit against its model, in Amaranth's simulator.
+
+At every clock the harness predicts ``o.valid``, ``o.payload`` and ``i.ready`` from the
+input and ready history (``model.pipeline.StallPipelineModel``, with the unit's
+documented latency) and from the bit-exact model's results, and compares all three
+with the design. Inputs follow the stream rules: ``i.valid`` is raised at random and,
+once raised, held with a stable payload until accepted; ``o.ready`` is random.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from amaranth.sim import Simulator
+
+from model.pipeline import StallPipelineModel
+from tb.payload import pack, take, unpack
+
+__all__ = ["CycleCheckResult", "run_cycle_check"]
+
+
+@dataclass
+class CycleCheckResult:
+    cycles: int
+    transfers_in: int
+    transfers_out: int
+    stalled_cycles: int  # o.valid high while o.ready low
+
+
+def run_cycle_check(dut, inputs: dict, expected: dict, *, seed: int = 0,
+                    p_valid: float = 0.75, p_ready: float = 0.75,
+                    vcd: str | None = None) -> CycleCheckResult:
+    """Drive every vector of ``inputs`` through ``dut`` and check each clock.
+
+    ``expected`` holds the model's output fields, one element per input vector.
+    Raises ``AssertionError`` naming the clock and the vector at the first mismatch.
+    """
+    n = len(next(iter(inputs.values())))
+    in_layout = dut.i.payload.shape()
+    out_layout = dut.o.payload.shape()
+    words = [pack(in_layout, inputs, k) for k in range(n)]
+    rng = np.random.default_rng(seed)
+    model = StallPipelineModel(dut.latency)
+    result = CycleCheckResult(0, 0, 0, 0)
+    # Enough clocks for every vector even at the worst random rates, plus a margin.
+    limit = int(n / max(min(p_valid, p_ready), 0.05) * 4) + 100 + dut.latency
+
+    async def bench(ctx):
+        i_payload = dut.i.payload.as_value()
+        o_payload = dut.o.payload.as_value()
+        sent = received = 0
+        holding = False
+        while received < n:
+            if result.cycles > limit:
+                raise AssertionError(f"only {received} of {n} results after {limit} clocks")
+            if not holding and sent < n and rng.random() < p_valid:
+                holding = True
+                ctx.set(i_payload, words[sent])
+            in_valid = holding
+            out_ready = bool(rng.random() < p_ready)
+            ctx.set(dut.i.valid, in_valid)
+            ctx.set(dut.o.ready, out_ready)
+
+            want_valid, token, want_ready = model.outputs(out_ready)
+            got_valid = ctx.get(dut.o.valid)
+            got_ready = ctx.get(dut.i.ready)
+            where = f"clock {result.cycles}"
+            assert got_ready == want_ready, f"{where}: i.ready={got_ready}, model says {want_ready}"
+            assert got_valid == want_valid, f"{where}: o.valid={got_valid}, model says {want_valid}"
+            if want_valid:
+                assert token == received, f"{where}: model order broken ({token} != {received})"
+                got = unpack(out_layout, ctx.get(o_payload))
+                want = take(expected, token)
+                assert got == want, (
+                    f"{where}: vector {token} input {take(inputs, token)}: "
+                    f"output {got}, model {want}")
+                if out_ready:
+                    received += 1
+                else:
+                    result.stalled_cycles += 1
+            accepted = model.clock(in_valid, sent if in_valid else None, out_ready)
+            if accepted:
+                sent += 1
+                holding = False
+            await ctx.tick()
+            result.cycles += 1
+        result.transfers_in = sent
+        result.transfers_out = received
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-6)
+    sim.add_testbench(bench)
+    if vcd:
+        with sim.write_vcd(vcd):
+            sim.run()
+    else:
+        sim.run()
+    return result
