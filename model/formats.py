@@ -27,18 +27,18 @@ import numpy as np
 
 __all__ = [
     "DSP_OPERAND_BITS",
-    "Fixed",
-    "round_shift",
-    "saturate",
-    "check_width",
-    "VECTOR",
     "FACE_COORD",
-    "PHONG_X",
     "PHONG_N",
+    "PHONG_X",
     "PHONG_Y",
+    "RAY_MANT",
     "RECIP_IN",
     "RECIP_MANT",
-    "RAY_MANT",
+    "VECTOR",
+    "Fixed",
+    "check_width",
+    "round_shift",
+    "saturate",
 ]
 
 #: Widest multiplier operand that fits one ECP5 MULT18X18D.

@@ -41,8 +41,15 @@ import numpy as np
 
 from model.formats import DSP_OPERAND_BITS, RECIP_IN, RECIP_MANT, Fixed, check_width
 
-__all__ = ["ReciprocalParams", "reciprocal_table", "reciprocal_model", "reciprocal_reference",
-           "random_inputs", "edge_inputs", "accuracy"]
+__all__ = [
+    "ReciprocalParams",
+    "accuracy",
+    "edge_inputs",
+    "random_inputs",
+    "reciprocal_model",
+    "reciprocal_reference",
+    "reciprocal_table",
+]
 
 
 @dataclass(frozen=True)

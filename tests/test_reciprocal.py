@@ -2,8 +2,15 @@ import numpy as np
 import pytest
 
 from hdl.reciprocal import Reciprocal
-from model.reciprocal import (ReciprocalParams, accuracy, edge_inputs, exhaustive_mantissas,
-                              random_inputs, reciprocal_model, reciprocal_value)
+from model.reciprocal import (
+    ReciprocalParams,
+    accuracy,
+    edge_inputs,
+    exhaustive_mantissas,
+    random_inputs,
+    reciprocal_model,
+    reciprocal_value,
+)
 from tb.amaranth_sim import run_cycle_check
 
 
