@@ -36,5 +36,5 @@ class StallPipelineModel:
         """Advance one clock edge; returns whether the input was accepted."""
         _, _, en = self.outputs(out_ready)
         if en:
-            self.slots = [in_token if in_valid else None] + self.slots[:-1]
+            self.slots = [in_token if in_valid else None, *self.slots[:-1]]
         return en and bool(in_valid)
