@@ -1,0 +1,43 @@
+"""The datapath units, by name: where each one's component and model live.
+
+Layout convention: unit ``name`` is ``hdl/<name>.py`` (its component class below),
+``model/<name>.py`` (``<name>_model``, ``random_inputs``, ``edge_inputs``,
+``accuracy``) and ``tests/test_<name>.py``.
+"""
+
+from __future__ import annotations
+
+import importlib
+from types import ModuleType
+
+__all__ = ["UNITS", "component", "model_fn", "model_module"]
+
+#: unit name -> component class in hdl/<name>.py
+UNITS: dict[str, str] = {
+    "reciprocal": "Reciprocal",
+    "reflect": "ReflectedRay",
+    "cube_face": "CubeFaceSelector",
+    "arctan": "ArctanRom",
+    "phong": "DirectPhong",
+}
+
+
+def _check(name: str) -> None:
+    if name not in UNITS:
+        raise ValueError(f"unknown unit {name!r}; the units are {', '.join(UNITS)}")
+
+
+def component(name: str, **params):
+    """A fresh component of unit ``name`` built with ``params`` (defaults otherwise)."""
+    _check(name)
+    return getattr(importlib.import_module(f"hdl.{name}"), UNITS[name])(**params)
+
+
+def model_module(name: str) -> ModuleType:
+    _check(name)
+    return importlib.import_module(f"model.{name}")
+
+
+def model_fn(name: str):
+    """The bit-exact model ``<name>_model(params, inputs) -> outputs``."""
+    return getattr(model_module(name), f"{name}_model")
