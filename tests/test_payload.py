@@ -1,0 +1,23 @@
+import numpy as np
+import pytest
+from amaranth.hdl import signed, unsigned
+from amaranth.lib import data
+
+from tb.payload import fields_of, pack, unpack
+
+LAYOUT = data.StructLayout({"a": signed(5), "b": unsigned(3), "c": signed(70)})
+
+
+def test_first_field_at_lsb_and_round_trip():
+    assert [f[:3] for f in fields_of(LAYOUT)] == [("a", 0, 5), ("b", 5, 3), ("c", 8, 70)]
+    values = {"a": np.array([-16, 15]), "b": np.array([7, 0]),
+              "c": np.array([-(1 << 69), (1 << 69) - 1], dtype=object)}
+    for k in range(2):
+        word = pack(LAYOUT, values, k)
+        assert unpack(LAYOUT, word) == {n: int(v[k]) for n, v in values.items()}
+    assert pack(LAYOUT, {"a": [-1], "b": [0], "c": [0]}, 0) == 0b11111
+
+
+def test_pack_refuses_values_that_do_not_fit():
+    with pytest.raises(ValueError, match="field 'a' value 16 does not fit 5 bits"):
+        pack(LAYOUT, {"a": [16], "b": [0], "c": [0]}, 0)
