@@ -201,6 +201,10 @@ def exhaustive_mantissas(p: ReciprocalParams) -> dict:
     return {"q": np.arange(1 << (p.width - 1), 1 << p.width, dtype=np.int64)}
 
 
+#: The whole input space that matters, for exhaustive RTL runs (``make long``).
+exhaustive_inputs = exhaustive_mantissas
+
+
 def accuracy(p: ReciprocalParams | None = None) -> dict:
     """Exhaustive error of the model against exact 1/Q over every mantissa."""
     p = p or ReciprocalParams()

@@ -62,7 +62,8 @@ async def unit_matches_model(dut):
     checker = CycleChecker(dut, clk, design.latency)
     cocotb.start_soon(sink.run())
     cocotb.start_soon(checker.run())
-    await with_timeout(source.send(in_words), 20 * count + 1000, "ns")
+    # 10 ns clock, about 1.6 clocks a vector at these rates: 40 ns a vector is ample
+    await with_timeout(source.send(in_words), 40 * count + 1000, "ns")
     for _ in range(40 * design.latency + 100):
         if board.done:
             break

@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parent.parent
 SIMULATORS = ["icarus", "verilator"]
 
 
-def run_bench(sim: str, unit: str, *, params=None, vectors=2000, seed=1, exhaustive=False,
+def run_bench(sim: str, unit: str, *, params=None, vectors=5000, seed=1, exhaustive=False,
               tag="default") -> None:
     if shutil.which("iverilog" if sim == "icarus" else "verilator") is None:
         pytest.fail(f"{sim} is not on PATH: run the tests through `make test`")
@@ -42,3 +42,10 @@ def run_bench(sim: str, unit: str, *, params=None, vectors=2000, seed=1, exhaust
 @pytest.mark.parametrize("sim", SIMULATORS)
 def test_unit_on_simulator(sim, unit):
     run_bench(sim, unit)
+
+
+@pytest.mark.long
+@pytest.mark.parametrize("unit", ["reciprocal", "arctan"])
+def test_unit_exhaustive_on_verilator(unit):
+    """Every input the unit's model calls exhaustive (all mantissas, all codes)."""
+    run_bench("verilator", unit, exhaustive=True, tag="exhaustive")
