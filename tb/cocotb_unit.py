@@ -14,6 +14,7 @@ import random
 
 import cocotb
 import numpy as np
+from amaranth.hdl import Fragment
 from cocotb.clock import Clock
 from cocotb.triggers import ClockCycles, FallingEdge, with_timeout
 
@@ -39,6 +40,7 @@ async def unit_matches_model(dut):
     seed = int(os.environ.get("VISAPLUS_SEED", "1"))
     exhaustive = os.environ.get("VISAPLUS_EXHAUSTIVE", "0") == "1"
     design = component(unit, **params)
+    Fragment.get(design, None)  # elaborated once, so it is a used Elaboratable
     p = design.params
     inputs = _vectors(unit, p, n, seed, exhaustive)
     expected = model_fn(unit)(p, inputs)

@@ -1,3 +1,5 @@
+# amaranth: UnusedElaboratable=no
+# (components whose constructor raises are never elaborated, by design)
 import numpy as np
 import pytest
 
