@@ -169,3 +169,28 @@ RECIP_MANT = Fixed(18, 17, False)  # UQ1.17
 
 #: Reflected ray R, block floating point: three signed mantissas sharing one exponent.
 RAY_MANT = Fixed(18, 0, True)
+
+
+# ---------------------------------------------------------------------------------------
+# Pixel pipeline formats (each stage documents which fields it reads and writes).
+# Fragment fields after perspective correction ("WC", world/eye coordinates).
+
+#: Pixel coordinates, 0 .. 4095.
+PIXEL = Fixed(12, 0, False)
+#: Sub-pixel vertex coordinates in screen space: 8 fraction bits (as Direct3D 11 and
+#: Vulkan ask), guard band of +-8192 pixels around the origin.
+SUBPIXEL = Fixed(22, 8, True)  # S13.8
+#: Depth in [0, 1] (near plane 0, far plane 1), one 24-bit depth-buffer word.
+DEPTH = Fixed(24, 24, False)  # UQ0.24
+#: Texture and bump-map coordinates, in map repeats (the map wraps at integers).
+TEXCOORD = Fixed(18, 13, True)  # S4.13, range [-16, 16)
+#: Eye-space position, scene units scaled by the host so that the scene fits.
+POSITION = Fixed(18, 8, True)  # S9.8, range [-512, 512)
+#: Vertex colour and material colour terms, [0, 1] with headroom for sums.
+COLOR = Fixed(12, 11, False)  # UQ1.11
+#: Bump perturbation P = (du, dv) as stored in the bump map.
+BUMP = Fixed(8, 7, True)  # S0.7, range [-1, 1)
+#: Bump alignment matrix A (3x2, per triangle, amplitude folded in).
+BUMP_MATRIX = Fixed(16, 14, True)  # S1.14
+#: Map texels: RGB, 8 bits a channel.
+TEXEL_CHANNEL = Fixed(8, 8, False)  # UQ0.8

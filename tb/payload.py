@@ -15,13 +15,21 @@ from amaranth.lib import data
 __all__ = ["fields_of", "pack", "take", "unpack"]
 
 
-def fields_of(layout: data.StructLayout) -> list[tuple[str, int, int, bool]]:
-    """(name, offset, width, signed) of every field, in offset order."""
+def fields_of(layout: data.StructLayout, prefix: str = "", base: int = 0
+              ) -> list[tuple[str, int, int, bool]]:
+    """(name, offset, width, signed) of every leaf field, in offset order.
+
+    Fields of nested struct layouts are named by their path, ``"outer.inner"``.
+    """
     if not isinstance(layout, data.StructLayout):
         raise TypeError(f"expected a StructLayout, not {layout!r}")
     out = []
     for name, field in layout:
-        out.append((name, field.offset, field.width, Shape.cast(field.shape).signed))
+        if isinstance(field.shape, data.StructLayout):
+            out += fields_of(field.shape, f"{prefix}{name}.", base + field.offset)
+        else:
+            out.append((prefix + name, base + field.offset, field.width,
+                        Shape.cast(field.shape).signed))
     return sorted(out, key=lambda f: f[1])
 
 

@@ -21,3 +21,10 @@ def test_first_field_at_lsb_and_round_trip():
 def test_pack_refuses_values_that_do_not_fit():
     with pytest.raises(ValueError, match="field 'a' value 16 does not fit 5 bits"):
         pack(LAYOUT, {"a": [16], "b": [0], "c": [0]}, 0)
+
+
+def test_nested_layouts_are_named_by_path():
+    outer = data.StructLayout({"x": unsigned(2), "inner": LAYOUT})
+    assert [f[:3] for f in fields_of(outer)][:2] == [("x", 0, 2), ("inner.a", 2, 5)]
+    word = pack(outer, {"x": [3], "inner.a": [-1], "inner.b": [1], "inner.c": [0]}, 0)
+    assert unpack(outer, word) == {"x": 3, "inner.a": -1, "inner.b": 1, "inner.c": 0}
