@@ -10,7 +10,7 @@ therefore has one ready path through all of them. That is cheap and exact at uni
 level; the pixel pipeline decides where to cut the path with skid buffers.
 """
 
-from amaranth.hdl import Cat, Signal, Value
+from amaranth.hdl import Cat, Signal, Value, ValueCastable
 
 from model.formats import DSP_OPERAND_BITS
 
@@ -43,9 +43,13 @@ class StallPipeline:
             m.d.sync += self.valid.eq(Cat(i.valid, self.valid[:-1]))
 
     def reg(self, value, *, name: str, shape=None) -> Signal:
-        """A register of ``value`` that loads when the pipeline advances."""
-        value = Value.cast(value)
-        sig = Signal(shape if shape is not None else value.shape(), name=name)
+        """A register of ``value`` that loads when the pipeline advances.
+
+        A struct view keeps its layout (the register is a view of the same layout).
+        """
+        if shape is None:
+            shape = value.shape() if isinstance(value, ValueCastable) else Value.cast(value).shape()
+        sig = Signal(shape, name=name)
         with self.m.If(self.en):
             self.m.d.sync += sig.eq(value)
         return sig

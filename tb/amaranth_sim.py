@@ -30,10 +30,11 @@ class CycleCheckResult:
 
 def run_cycle_check(dut, inputs: dict, expected: dict, *, seed: int = 0,
                     p_valid: float = 0.75, p_ready: float = 0.75,
-                    vcd: str | None = None) -> CycleCheckResult:
+                    vcd: str | None = None, after=None) -> CycleCheckResult:
     """Drive every vector of ``inputs`` through ``dut`` and check each clock.
 
     ``expected`` holds the model's output fields, one element per input vector.
+    ``after(ctx)``, if given, is called once every result is in (to read memories, say).
     Raises ``AssertionError`` naming the clock and the vector at the first mismatch.
     """
     n = len(next(iter(inputs.values())))
@@ -87,6 +88,8 @@ def run_cycle_check(dut, inputs: dict, expected: dict, *, seed: int = 0,
             result.cycles += 1
         result.transfers_in = sent
         result.transfers_out = received
+        if after is not None:
+            after(ctx)
 
     sim = Simulator(dut)
     sim.add_clock(1e-6)
