@@ -2,12 +2,15 @@
 
 import shutil
 import subprocess
+from pathlib import Path
 
 import pytest
 
 from hdl.export import export_unit, main, module_name
 from tb.lint import waiver_args
 from tb.units import UNITS
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(scope="module")
@@ -21,7 +24,7 @@ def verilog_dir(tmp_path_factory):
 def test_export_has_no_paths(verilog_dir, unit):
     text = (verilog_dir / f"{module_name(unit)}.v").read_text()
     assert f"module {module_name(unit)}(" in text
-    for needle in ("/work/", "/home/", "/root/", "site-packages", ".py:"):
+    for needle in (str(ROOT), "/work/", "/home/", "/root/", "/tmp/", "site-packages", ".py:"):
         assert needle not in text
 
 
