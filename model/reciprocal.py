@@ -77,6 +77,7 @@ class ReciprocalParams:
             raise ValueError(
                 f"reciprocal multiplier would be {self.c1_bits}x{self.dx_bits} bits, over the "
                 f"{DSP_OPERAND_BITS}-bit DSP limit: raise index_bits or lower out_frac")
+        self.table  # noqa: B018 (computed once here, so that a table that does not fit is an error)
 
     @property
     def mant_frac(self) -> int:  # M
@@ -132,7 +133,10 @@ def reciprocal_table(p: ReciprocalParams) -> tuple[np.ndarray, np.ndarray]:
     scale = float(1 << p.table_frac)
     c0 = np.floor((fa - chord_err / 2) * scale + 0.5).astype(np.int64)
     c1 = np.floor((fa - fb) * scale + 0.5).astype(np.int64)
-    assert c0.max() < (1 << p.c0_bits) and c1.max() < (1 << p.c1_bits)
+    if c0.max() >= 1 << p.c0_bits or c1.max() >= 1 << p.c1_bits:
+        raise ValueError(
+            f"reciprocal table does not fit its ROM fields with index_bits={p.index_bits} and "
+            f"out_frac + guard_bits={p.table_frac}: lower index_bits or raise guard_bits")
     return c0, c1
 
 

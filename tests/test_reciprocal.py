@@ -61,6 +61,7 @@ def test_model_rejects_out_of_range_input():
     ({"index_bits": 24}, "index_bits must be in"),
     ({"guard_bits": 1}, "guard_bits must be in"),
     ({"width": 32, "index_bits": 4}, "DSP limit"),
+    ({"index_bits": 13}, "reciprocal table does not fit"),
 ])
 def test_init_wrong_params(kwargs, message):
     with pytest.raises((ValueError, TypeError), match=message):
