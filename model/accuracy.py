@@ -40,16 +40,17 @@ def _g(x) -> str:
 
 
 def markdown_table(reports: dict) -> str:
-    lines = ["| unit | formats | inputs measured | max err (ulp) | mean err (ulp) "
-             "| max abs err | mean abs err | worst input |",
-             "|---|---|---|---|---|---|---|---|"]
+    """The summary table, then one line per unit saying what was measured."""
+    lines = ["| unit | inputs measured | max err (ulp) | mean err (ulp) | max abs err "
+             "| mean abs err | worst input |",
+             "|---|---|---|---|---|---|---|"]
     for unit, r in reports.items():
-        formats = ", ".join(f"{k} {v}" for k, v in r["formats"].items())
         worst = ", ".join(f"{k}={v}" for k, v in r["worst_input"].items())
-        lines.append(f"| {unit} | {formats} | {r['inputs']:,} ({r['domain']}) "
-                     f"| {_g(r['max_err_ulp'])} | {_g(r['mean_err_ulp'])} "
-                     f"| {_g(r.get('max_abs_err', '-'))} | {_g(r.get('mean_abs_err', '-'))} "
-                     f"| {worst} |")
+        lines.append(f"| {unit} | {r['inputs']:,} | {_g(r['max_err_ulp'])} "
+                     f"| {_g(r['mean_err_ulp'])} | {_g(r.get('max_abs_err', '-'))} "
+                     f"| {_g(r.get('mean_abs_err', '-'))} | {worst} |")
+    lines.append("")
+    lines += [f"- {unit}: {r['domain']}." for unit, r in reports.items()]
     return "\n".join(lines)
 
 
