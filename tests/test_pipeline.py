@@ -1,3 +1,5 @@
+# amaranth: UnusedElaboratable=no
+# (the rejection tests build components and modules they never elaborate)
 import pytest
 from amaranth.hdl import Module, Signal
 from amaranth.lib import stream, wiring
