@@ -80,6 +80,7 @@ def main(argv=None) -> int:
     if not args.markdown:
         for unit, r in reports.items():
             print(f"\n{unit} ({r['seconds']} s):")
+            print("    formats: " + ", ".join(f"{k} {v}" for k, v in r["formats"].items()))
             print("\n".join(_extras(r)))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(reports, indent=2) + "\n")

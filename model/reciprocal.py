@@ -232,6 +232,9 @@ def accuracy(p: ReciprocalParams | None = None) -> dict:
         "domain": f"every mantissa: Q in [2^{p.width - 1}, 2^{p.width})",
         "max_err_ulp": float(ulp_err.max()),
         "mean_err_ulp": float(ulp_err.mean()),
+        # absolute error of the mantissa (in [1, 2)) against 2**shift / Q
+        "max_abs_err": float(ulp_err.max() * 2.0 ** -p.out_frac),
+        "mean_abs_err": float(ulp_err.mean() * 2.0 ** -p.out_frac),
         "max_rel_err": float(rel_err.max()),
         "max_rel_err_log2": float(np.log2(rel_err.max())),
         "mean_rel_err": float(rel_err.mean()),
