@@ -1,0 +1,213 @@
+"""Vector normaliser: v/|v| by an exact |v|^2, a reciprocal-square-root table and 3 multiplies."""
+
+from amaranth.hdl import Cat, Const, Module, Mux, Signal, signed, unsigned
+from amaranth.lib import data, stream, wiring
+from amaranth.lib.memory import Memory
+from amaranth.lib.wiring import In, Out
+
+from hdl.pipeline import StallPipeline, dsp_mul
+from hdl.reciprocal import leading_zeros
+from model.normalize import INPUT_FIELDS, LEN_FRAC, RSQRT_BITS, UNIT_FIELDS, NormalizeParams
+
+__all__ = ["NORMALIZE_LATENCY", "Normalizer", "normalize_stages"]
+
+#: Clocks from (x, y, z) to the unit vector (and the length) in :func:`normalize_stages`.
+NORMALIZE_LATENCY = 12
+
+
+class Normalizer(wiring.Component):
+    """Unit vector ``u = v / |v|`` of a signed integer vector, optionally with ``|v|``.
+
+    The contract, the algorithm, the width growth and the error budget are documented
+    in ``model/normalize.py``, which also computes the rsqrt table this unit holds in
+    ROM; the model there is bit-exact to this unit.
+
+    Parameters
+    ----------
+    width : int
+        Bits w of each signed input component, in [4, 19] (default 16, ``VECTOR``).
+    out_frac : int
+        Fraction bits OF of the unit vector, S1.OF, in [4, 16] (default 14: ``VECTOR``).
+    index_bits : int
+        log2 of the rsqrt segments per octave (default 8: 2 x 256 rows).
+    guard_bits : int
+        Table fraction bits beyond the 18 of the rsqrt code (default 4).
+    with_length : bool
+        Also output |v| as ``len_mant``, ``len_exp`` (default False).
+
+    Members
+    -------
+    i : ``In(stream.Signature(StructLayout({"x", "y", "z": signed(width)})))``
+        Any codes; only the direction matters (the unit is scale-free).
+    o : ``Out(stream.Signature(StructLayout({"ux", "uy", "uz": signed(OF+2), "zero":
+        unsigned(1), "clamped": unsigned(1)[, "len_mant": unsigned(18), "len_exp":
+        unsigned(k_bits)]})))``
+        ``u`` in S1.OF, each component within 1 ulp of the float64 v/|v| (0.56 ulp
+        measured at the defaults, 0.76 at OF = 16); u(-v) = -u(v) bit for bit.
+        ``zero`` = 1 exactly for v = 0, with u = 0 and a zero length. Out-of-range
+        input: the most negative code -2**(w-1) is taken as -(2**(w-1) - 1) and
+        ``clamped`` = 1. ``len_mant`` in UQ1.17, in [2**17, 2**18) for v != 0, and
+        |v| ~= len_mant * 2**-17 * 2**len_exp (relative error below 2**-16).
+
+    Pipeline (one multiply, wide add, leading-zero count or shift per stage)::
+
+        1  magnitudes a_i = |v_i| (clamped), w-1 bits; signs
+        2  squares a_i^2                                               3 DSP
+        3  ax^2 + ay^2
+        4  s = |v|^2, exact, 2w bits
+        5  leading zeros of s
+        6  sn = s << lz; octave hi = lz even; k = (2w-1-lz) >> 1
+        7  read the rsqrt ROM (row = hi, top K bits of sn's fraction)
+        8  c1 * dx                                                     1 DSP
+        9  Y = (c0 << D) - c1 dx, rounded to UQ0.18 by the shift; clamp
+       10  a_i * Y (and m1c * Y for the length)                        3 (+1) DSP
+       11  shift right by 17 + k - OF (keeps one rounding bit)
+       12  round half up on the magnitude, apply the sign
+
+    Latency 12 clocks at every width; throughput one result per clock when ``o`` is
+    not stalled. Resources at the defaults: 7 multipliers (8 with the length): 3 x
+    15x15 unsigned, one 14x18 unsigned, 3 x 15x18 unsigned (with the length one 18x18
+    unsigned); one ROM of 512 x 37 bits (c0 23, c1 14), 18,944 bits; a 32-bit leading
+    zero counter and left shifter, three 33-bit right shifters.
+    """
+
+    latency = NORMALIZE_LATENCY
+
+    def __init__(self, *, width=16, out_frac=14, index_bits=8, guard_bits=4,
+                 with_length=False):
+        self.params = NormalizeParams(width=width, out_frac=out_frac, index_bits=index_bits,
+                                      guard_bits=guard_bits, with_length=with_length)
+        p = self.params
+        self.input_layout = data.StructLayout({k: signed(p.width) for k in INPUT_FIELDS})
+        fields = {k: signed(p.output_format.width) for k in UNIT_FIELDS}
+        fields.update({"zero": unsigned(1), "clamped": unsigned(1)})
+        if p.with_length:
+            fields.update({"len_mant": unsigned(LEN_FRAC + 1), "len_exp": unsigned(p.k_bits)})
+        self.output_layout = data.StructLayout(fields)
+        super().__init__({
+            "i": In(stream.Signature(self.input_layout)),
+            "o": Out(stream.Signature(self.output_layout)),
+        })
+
+    def elaborate(self, platform):
+        m = Module()
+        pipe = StallPipeline(m, self.i, self.o, self.latency)
+        res = normalize_stages(m, pipe, [self.i.payload[k] for k in INPUT_FIELDS], self.params)
+        for k, u in zip(UNIT_FIELDS, res["u"], strict=True):
+            m.d.comb += self.o.payload[k].eq(u)
+        m.d.comb += [self.o.payload.zero.eq(res["zero"]),
+                     self.o.payload.clamped.eq(res["clamped"])]
+        if self.params.with_length:
+            m.d.comb += [self.o.payload.len_mant.eq(res["len_mant"]),
+                         self.o.payload.len_exp.eq(res["len_exp"])]
+        return m
+
+
+def normalize_stages(m, pipe, v, p: NormalizeParams, *, prefix="norm") -> dict:
+    """The normaliser's datapath inside another unit's pipeline.
+
+    Takes the three components ``v`` (signed, ``p.width`` bits) at stage 0 and returns
+    the registered results of stage ``NORMALIZE_LATENCY`` as a dict: ``u`` (list of three
+    signed(OF+2)), ``zero``, ``clamped``, and with ``p.with_length`` also ``len_mant``,
+    ``len_exp`` (|v| ~= len_mant 2**-17 2**len_exp) and ``sq_mant``, ``sq_exp`` (the
+    exact |v|^2 truncated: s ~= sq_mant 2**-17 2**sq_exp, sq_mant in [2**17, 2**18), the
+    UQ1.17 top bits of s). The table is added as ``m.submodules[prefix + "_table"]``.
+    """
+    w, OF, K, D = p.width, p.out_frac, p.index_bits, p.dx_bits
+    S, M = p.s_bits, p.mant_frac
+    if len(v) != 3 or any(len(c) != w for c in v):
+        raise ValueError(f"v must be three {w}-bit components, not {[len(c) for c in v]}")
+
+    def reg(value, name, shape=None):
+        return pipe.reg(value, name=f"{prefix}_{name}", shape=shape)
+
+    def delay(value, cycles, name):
+        return pipe.delay(value, cycles, name=f"{prefix}_{name}")
+
+    axes = "xyz"
+    # 1: magnitudes; -2**(w-1) is clamped to -(2**(w-1)-1) so that |v_i| fits w-1 bits
+    a1, neg1 = [], []
+    for ax, c in zip(axes, v, strict=True):
+        c = c.as_signed()
+        mag = Mux(c == p.input_format.min_code, p.max_mag, Mux(c < 0, -c, c))
+        a1.append(reg(mag, f"a{ax}1", unsigned(p.mag_bits)))
+        neg1.append(reg(c < 0, f"neg{ax}1"))
+    clamped1 = reg(Cat(*(c.as_signed() == p.input_format.min_code for c in v)).any(),
+                   "clamped1")
+    # 2: exact squares, (w-1)x(w-1) unsigned -> 2w-2 bits
+    sq2 = [reg(dsp_mul(a, a), f"sq{ax}2", unsigned(p.sq_bits))
+           for ax, a in zip(axes, a1, strict=True)]
+    # 3, 4: s = |v|^2 < 3 * 2**(2w-2) < 2**(2w), one adder level per stage
+    sxy3 = reg(sq2[0] + sq2[1], "sxy3", unsigned(p.sq_bits + 1))
+    sz3 = reg(sq2[2], "sz3")
+    s4 = reg(sxy3 + sz3, "s4", unsigned(S))
+    # 5: leading zeros (S for s = 0)
+    lz5 = reg(leading_zeros(m, s4, name=f"{prefix}_lz4"), "lz5")
+    s5 = reg(s4, "s5")
+    zero5 = reg(s4 == 0, "zero5")
+    # 6: sn has its leading one at bit S-1. b = S - lz; s = ms 4**k with k = (b-1) >> 1,
+    # ms in [2, 4) when b is even, i.e. lz even (S is even)
+    sn6 = reg((s5 << lz5)[:S], "sn6", unsigned(S))
+    hi6 = reg(~lz5[0] & ~zero5, "hi6")
+    bm1 = Signal(signed(S.bit_length() + 2), name=f"{prefix}_bm1")  # b - 1 = S-1-lz
+    m.d.comb += bm1.eq(S - 1 - lz5)
+    k6 = reg(Mux(zero5, 0, bm1 >> 1), "k6", unsigned(p.k_bits))
+    bs6 = reg(Mux(zero5, 0, bm1), "bs6", unsigned((S - 1).bit_length()))
+    zero6 = reg(zero5, "zero6")
+    # 7: rsqrt ROM, row = (hi, top K bits of the fraction); the read port's register is
+    # this stage. dx = the next D bits; the rest of the fraction is dropped.
+    c0, c1 = p.table
+    table = Memory(
+        shape=data.StructLayout({"c0": unsigned(p.c0_bits), "c1": unsigned(p.c1_bits)}),
+        depth=p.rows,
+        init=[{"c0": int(a), "c1": int(b)} for a, b in zip(c0, c1, strict=True)])
+    m.submodules[f"{prefix}_table"] = table
+    rd = table.read_port(domain="sync")
+    m.d.comb += [rd.addr.eq(Cat(sn6[M - K:M], hi6)), rd.en.eq(pipe.en)]
+    dx7 = reg(sn6[p.drop_bits:p.drop_bits + D], "dx7")
+    if S >= LEN_FRAC + 1:
+        m1c = sn6[S - LEN_FRAC - 1:]
+    else:
+        m1c = Cat(Const(0, LEN_FRAC + 1 - S), sn6)
+    m1c7 = reg(m1c, "m1c7", unsigned(LEN_FRAC + 1))
+    # 8: c1 * dx, (G-K) x D unsigned
+    prod8 = reg(dsp_mul(rd.data.c1, dx7), "prod8")
+    c0_8 = reg(rd.data.c0, "c0_8")
+    # 9: Y = interpolated value at G+D fraction bits >> (G+D-18); c0 carries the rounding
+    # constant, so the floor is round to nearest. Y <= 2**18: clamp the one code 2**18.
+    ydiff = Signal(unsigned(p.c0_bits + D), name=f"{prefix}_ydiff8")
+    m.d.comb += ydiff.eq((c0_8 << D) - prod8)
+    yfull = ydiff[p.y_shift:]
+    y9 = reg(Mux(yfull >= (1 << RSQRT_BITS), (1 << RSQRT_BITS) - 1, yfull), "y9",
+             unsigned(RSQRT_BITS))
+    # 10: scale products, (w-1) x 18 unsigned; the length's 18 x 18 unsigned
+    a9 = [delay(a, 8, f"a{ax}") for ax, a in zip(axes, a1, strict=True)]
+    p10 = [reg(dsp_mul(a, y9), f"p{ax}10") for ax, a in zip(axes, a9, strict=True)]
+    k10 = delay(k6, 4, "k")
+    # 11: u = floor(2 a Y / 2**(18+k-OF)) = (a Y) >> (17+k-OF); |u| <= 2**(OF+1) + 1
+    ub = OF + 3
+    u11 = [reg((pv >> (k10 + (RSQRT_BITS - 1 - OF)))[:ub], f"u{ax}11", unsigned(ub))
+           for ax, pv in zip(axes, p10, strict=True)]
+    # 12: +-(u + 1) >> 1: round half up of the magnitude, then the sign (symmetric);
+    # ~u + 1 = -u gives (-u) >> 1 = -((u + 1) >> 1) from the same adder
+    neg11 = [delay(n, 10, f"neg{ax}") for ax, n in zip(axes, neg1, strict=True)]
+    u12 = []
+    for ax, u, neg in zip(axes, u11, neg11, strict=True):
+        us = Cat(u, Const(0, 1)).as_signed()
+        sv = Mux(neg, ~us, us)
+        u12.append(reg((sv + 1) >> 1, f"u{ax}12", signed(p.output_format.width)))
+    res = {"u": u12, "zero": delay(zero6, 6, "zero"), "clamped": delay(clamped1, 11, "clamped")}
+    if p.with_length:
+        # 10: m1 * y; 11: floor(2 lm) = (m1c Y) >> (17 - hi); 12: round, clamp at 2**18-1
+        plen10 = reg(dsp_mul(delay(m1c7, 2, "m1c"), y9), "plen10")
+        hi10 = delay(hi6, 4, "hi")
+        l11 = reg(Mux(hi10, plen10 >> (RSQRT_BITS - 2), plen10 >> (RSQRT_BITS - 1)), "l11",
+                  unsigned(LEN_FRAC + 3))
+        lr = Signal(unsigned(LEN_FRAC + 3), name=f"{prefix}_lr11")
+        m.d.comb += lr.eq((l11 + 1) >> 1)
+        lmax = (1 << (LEN_FRAC + 1)) - 1
+        res["len_mant"] = reg(Mux(lr > lmax, lmax, lr), "lm12", unsigned(LEN_FRAC + 1))
+        res["len_exp"] = delay(k10, 2, "k10")
+        res["sq_mant"] = delay(m1c7, 5, "sqm")
+        res["sq_exp"] = delay(bs6, 6, "sqe")
+    return res
