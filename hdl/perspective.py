@@ -1,0 +1,214 @@
+"""Perspective correction: A = (A q) / q per fragment, with one shared normalising shift."""
+
+import operator
+from functools import reduce
+
+from amaranth.hdl import Cat, Module, Mux, Signal, signed, unsigned
+from amaranth.lib import data, stream, wiring
+from amaranth.lib.wiring import In, Out
+
+from hdl.pipeline import StallPipeline, dsp_mul
+from hdl.reciprocal import RECIPROCAL_LATENCY, leading_zeros, reciprocal_stages
+from model.perspective import AQ_BITS, ATTR_PLANES, OUTPUT_FIELDS, PerspectiveParams
+from model.rasterizer import PLANE_ATTRIBUTE, PLANE_FORMAT
+from model.scene import ATTRIBUTES
+
+__all__ = ["PERSPECTIVE_LATENCY", "Perspective"]
+
+#: Fields passed through unchanged.
+PASS_FIELDS = ("x", "y", "a00", "a10", "a20", "a01", "a11", "a21", "material")
+
+#: Clocks from a rasterizer fragment to its WC fragment.
+PERSPECTIVE_LATENCY = 10
+
+
+def _shape(fmt):
+    return signed(fmt.width) if fmt.signed else unsigned(fmt.width)
+
+
+def _round_shift(v, k: int):
+    """round_shift (to nearest, ties away from zero) of a signed value by constant k >= 1:
+    (v + 2**(k-1) - [v < 0]) >> k, the arithmetic shift of a signed sum."""
+    return (v + ((1 << (k - 1)) - v[-1])) >> k
+
+
+def _saturate(m, v, fmt, name):
+    """(value clamped to fmt, overflow flag), combinational."""
+    out = Signal(_shape(fmt), name=name)
+    over = Signal(name=f"{name}_over")
+    m.d.comb += [
+        over.eq((v > fmt.max_code) | (v < fmt.min_code)),
+        out.eq(Mux(v > fmt.max_code, fmt.max_code, Mux(v < fmt.min_code, fmt.min_code, v))),
+    ]
+    return out, over
+
+
+def _delay_group(pipe, values: dict, cycles: int, name: str) -> dict:
+    """``pipe.delay`` of several values as one concatenated word per stage."""
+    word = pipe.delay(Cat(*values.values()), cycles, name=name)
+    out, pos = {}, 0
+    for k, v in values.items():
+        w = len(v)
+        out[k] = word[pos:pos + w].as_signed() if v.shape().signed else word[pos:pos + w]
+        pos += w
+    return out
+
+
+class Perspective(wiring.Component):
+    """Perspective ("homogeneous") correction of a rasterizer fragment into a WC fragment.
+
+    The contract, the formats and the measured error are documented in
+    ``model/perspective.py``, whose ``perspective_model`` is bit-exact to this unit.
+
+    Parameters
+    ----------
+    frag_bits : int
+        F, bits of q and of each plane on input (default 40, the rasterizer's).
+    pixel_bits, matrix_bits, material_bits : int
+        Pass-through widths (12, 16, 3).
+    recip_width, recip_frac, recip_index_bits, recip_guard_bits : int
+        The embedded reciprocal divider (24, 17, 9, 5; ``model/reciprocal.py``).
+
+    Members
+    -------
+    i : ``In(stream.Signature(StructLayout({...})))``
+        ``x``, ``y``: unsigned(pixel_bits); ``q`` and the planes ``depth, u, v, s, t,
+        nx, ny, nz, ex, ey, ez, px, py, pz, cr, cg, cb``: signed(F), q = q_hat 2**(F-2)
+        (q_hat in (0, 1]), plane = V_norm 2**(F-2) (S1.(F-2), |V_norm| <= 1 in range);
+        ``a00 .. a21``: signed(matrix_bits) (BUMP_MATRIX); ``material``.
+        Every code is legal: q <= 0 gives 0 for every homogeneous plane and sets
+        ``persp_clamped``; |plane| > q (|V_norm| > 1) is clamped to +-q (flag).
+    state : ``In(StructLayout({texcoord, bumpcoord, normal, eye, light, color, depth:
+        unsigned(1)}))``
+        Per-frame interpolation mode of each attribute, 1 = homogeneous (divide by q),
+        0 = linear (the plane is the value). It steers stages 1 to 10, so it must be
+        held constant while fragments are in flight (change it between frames).
+    o : ``Out(stream.Signature(StructLayout({...})))``
+        ``x``, ``y``; ``depth`` unsigned 24 (DEPTH UQ0.24); ``u, v, s, t`` signed 18
+        (TEXCOORD S4.13); ``nx .. ez`` signed 16 (VECTOR S1.14); ``px, py, pz`` signed
+        18 (POSITION S9.8); ``cr, cg, cb`` unsigned 12 (COLOR UQ1.11); ``a00 .. a21``,
+        ``material`` (passed through); ``persp_clamped``: some field saturated to its
+        format, a plane was clamped to +-q, or q <= 0 in a homogeneous plane.
+
+    Pipeline (widths at the defaults, M = F - 1 = 39; per plane, one register chain
+    carries the homogeneous or the linear value, as the state says)::
+
+        0  Qc = max(q, 0) (39 unsigned), lz = leading zeros (0..39), comb.
+        1  homogeneous planes clamped to [-Qc, Qc] (40 signed)
+        2  Qn = Qc << lz; Qr = Qn[15:39] (24 unsigned); AQn = plane << lz (40 signed,
+           no overflow: |AQn| <= Qn < 2**39)
+        3  homogeneous: aqn = round_shift(AQn, 22) saturated to 18 signed; linear: the
+           result, round_shift(plane, 38 - (w - s)) saturated     | 3-8: reciprocal of
+           (both wait to stage 8, 25 signed at most)             | Qr: mant UQ1.17,
+        9  aqn * mant: 18 signed x 18 unsigned -> 36 signed      | shift; 17 DSPs
+       10  round_shift by 34 - (w - s) (one less if shift = 23), saturate; or the
+           linear result; OR of all flags
+
+    Latency 10 clocks; throughput one fragment per clock when ``o`` is not stalled.
+    Resources at the defaults: 17 18x18 multipliers plus the divider's 14x14, the
+    divider's 512 x 36-bit ROM (19,456 bits), one 39-bit leading-zero counter, 18
+    barrel shifters (q and the 17 planes, 40 bits by 0..39), 6,119 flip-flops (Yosys
+    ``stat`` after ``proc; opt``).
+    """
+
+    latency = PERSPECTIVE_LATENCY
+
+    def __init__(self, *, frag_bits=40, pixel_bits=12, matrix_bits=16, material_bits=3,
+                 recip_width=24, recip_frac=17, recip_index_bits=9, recip_guard_bits=5):
+        self.params = PerspectiveParams(
+            frag_bits=frag_bits, pixel_bits=pixel_bits, matrix_bits=matrix_bits,
+            material_bits=material_bits, recip_width=recip_width, recip_frac=recip_frac,
+            recip_index_bits=recip_index_bits, recip_guard_bits=recip_guard_bits)
+        p = self.params
+        self.input_layout = data.StructLayout(
+            {k: _shape(f) for k, f in p.input_formats.items()})
+        self.output_layout = data.StructLayout(
+            {k: _shape(p.output_formats[k]) for k in OUTPUT_FIELDS})
+        self.state_layout = data.StructLayout({a: unsigned(1) for a in ATTRIBUTES})
+        super().__init__({
+            "i": In(stream.Signature(self.input_layout)),
+            "o": Out(stream.Signature(self.output_layout)),
+            "state": In(self.state_layout),
+        })
+
+    def elaborate(self, platform):
+        m = Module()
+        p = self.params
+        M, F, Wr = p.mag_bits, p.frag_bits, p.recip_width
+        pipe = StallPipeline(m, self.i, self.o, self.latency)
+        ip = self.i.payload
+
+        # 0: q's magnitude (q <= 0 is "no reciprocal") and its leading zeros
+        qc0 = Signal(unsigned(M), name="qc0")
+        m.d.comb += qc0.eq(Mux(ip.q < 0, 0, ip.q[:M]))
+        lz0 = leading_zeros(m, qc0, name="lz0")
+        qc1, lz1 = pipe.reg(qc0, name="qc1"), pipe.reg(lz0, name="lz1")
+        zero1 = pipe.reg(qc0 == 0, name="zero1")
+        # 2: Qn = Qc << lz (< 2**M); the divider takes its top Wr bits
+        qn2 = Signal(unsigned(M), name="qn2_comb")
+        m.d.comb += qn2.eq((qc1 << lz1)[:M])
+        qr2 = pipe.reg(qn2[M - Wr:], name="qr2")
+        # 3..8: 1/Qr ~= mant 2**-(Fr + shift)
+        mant8, shift8, _ = reciprocal_stages(m, pipe, qr2, p.recip, prefix="recip")
+        wait = 2 + RECIPROCAL_LATENCY - 3  # the operand waits from stage 3 to stage 8
+        low9 = pipe.reg(shift8 == Wr - 1, name="low9")  # shift is Wr or Wr - 1
+        zero9 = pipe.delay(zero1, 8, name="zero")
+
+        # stages 1-3, per plane
+        hom = {pl: self.state[PLANE_ATTRIBUTE[pl]] for pl in ATTR_PLANES}
+        v3, flag3 = {}, {}
+        for pl in ATTR_PLANES:
+            fmt = PLANE_FORMAT[pl]
+            aq = ip[pl]
+            # 1: homogeneous: clamp to [-Qc, Qc] (|V_norm| <= 1; -Qc is M+1 bits
+            # signed); linear: the plane as it is. One register chain serves both modes.
+            hi, lo = aq > qc0, aq < -qc0
+            v0 = Signal(signed(F), name=f"{pl}_v0")
+            m.d.comb += v0.eq(Mux(hom[pl] & hi, qc0, Mux(hom[pl] & lo, -qc0, aq)))
+            v1 = pipe.reg(v0, name=f"{pl}_v1")
+            pre1 = pipe.reg(hom[pl] & (hi | lo), name=f"{pl}_pre1")
+            # 2: homogeneous: the same shift as q; |AQn| <= Qn < 2**M fits F bits signed
+            v2 = pipe.reg(Mux(hom[pl], (v1 << lz1)[:F].as_signed(), v1), name=f"{pl}_v2",
+                          shape=signed(F))
+            pre2 = pipe.reg(pre1, name=f"{pl}_pre2")
+            # 3: homogeneous: the 18-bit operand (only AQn ~ +2**M rounds up to +2**17);
+            # linear: the result, rounded once and saturated to the format
+            r3 = _round_shift(v2, M - (AQ_BITS - 1))
+            top = (1 << (AQ_BITS - 1)) - 1
+            lin_v, lin_over = _saturate(m, _round_shift(v2, p.linear_shift(pl)), fmt,
+                                        f"{pl}_lin2")
+            v3[pl] = pipe.reg(Mux(hom[pl], Mux(r3 > top, top, r3), lin_v), name=f"{pl}_v3",
+                              shape=signed(max(AQ_BITS, fmt.width + 1)))
+            flag3[pl] = pipe.reg(Mux(hom[pl], pre2, lin_over), name=f"{pl}_flag3")
+        # 3 -> 8 (values) and 3 -> 9 (flags) while the divider works: each group waits
+        # as one word per stage (the same registers as one chain per plane)
+        v8 = _delay_group(pipe, v3, wait, "v")
+        flag9 = _delay_group(pipe, flag3, wait + 1, "flag")
+
+        # stages 9-10, per plane
+        flags = []
+        results = {}
+        for pl in ATTR_PLANES:
+            fmt = PLANE_FORMAT[pl]
+            # 9: (A q) * (1/q): 18 signed x 18 unsigned; the linear result waits
+            prod9 = pipe.reg(dsp_mul(v8[pl][:AQ_BITS].as_signed(), mant8),
+                             name=f"{pl}_prod9")
+            lin9 = pipe.reg(v8[pl][:fmt.width], name=f"{pl}_lin9")
+            # 10: round to the format (shift k, or k - 1 when the divider's shift is
+            # Wr - 1), saturate; q <= 0 gives 0
+            k = p.product_shift(pl)
+            rounded = Mux(low9, _round_shift(prod9, k - 1), _round_shift(prod9, k))
+            hom_v, hom_over = _saturate(m, Mux(zero9, 0, rounded), fmt, f"{pl}_hom9")
+            results[pl] = pipe.reg(Mux(hom[pl], hom_v, lin9), name=f"{pl}_out10",
+                                   shape=_shape(fmt))
+            flags.append(flag9[pl] | (hom[pl] & (hom_over | zero9)))
+        clamped10 = pipe.reg(reduce(operator.or_, flags), name="clamped10")
+
+        op = self.o.payload
+        for pl in ATTR_PLANES:
+            m.d.comb += op[pl].eq(results[pl])
+        passed = _delay_group(pipe, {k: ip[k] for k in PASS_FIELDS}, self.latency, "side")
+        for k in PASS_FIELDS:
+            m.d.comb += op[k].eq(passed[k])
+        m.d.comb += op.persp_clamped.eq(clamped10)
+        return m
