@@ -13,8 +13,8 @@ Geometry
   "eye": by the same vectors rotated into eye space (as a datapath fed with eye-space
   N, E and A sees them: the environment then turns with the camera).
 * Per vertex: P (world position), N (the mesh's normal, normalised; a zero normal
-  stays zero), u, v, s, t, C, and E by ``eye_vectors``: "vertex" (default, pipeline.md:
-  the host gives E unit length at the vertices) E_i = unit(eye - P_i); "triangle":
+  stays zero), u, v, s, t, C, and E by ``eye_vectors``: "vertex" (unit length at the
+  vertices) E_i = unit(eye - P_i); "triangle" (default, as ``model/setup.py`` does):
   E_i = (eye - P_i) / max_j |eye - P_j|, one common scale per triangle. Only
   "triangle" makes the homogeneous interpolation of E exact (E = eye - P is affine in
   P, and R is linear in E, so a per-triangle scale changes no direction);
@@ -462,7 +462,7 @@ def _shade(scene: Scene, mat, f, amat, cubes, cube_rot=None):
 
 
 def render_reference(scene: Scene, *, reflectance_size: int = 128,
-                     subpixel_bits: int | None = None, eye_vectors: str = "vertex",
+                     subpixel_bits: int | None = None, eye_vectors: str = "triangle",
                      cube_space: str = "world") -> tuple[np.ndarray, np.ndarray]:
     """Render ``scene`` in float64: (image (H, W, 3) in [0, 1] with the background
     colour where nothing is drawn, coverage mask (H, W) bool). ``reflectance_size``:
