@@ -10,7 +10,7 @@ is the chain of the unit models.
 """
 
 from amaranth.hdl import Module
-from amaranth.lib import data, stream, wiring
+from amaranth.lib import data, fifo, stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from hdl.sideband import Sideband
@@ -38,6 +38,13 @@ class FragmentStage(wiring.Component):
         unit output field -> fragment field, where the names differ.
     drop : iterable of str
         Fragment fields not needed after this stage.
+    fifo_depth : int, optional
+        For a unit that does not follow the fixed-latency stall rule (the lighting
+        stage takes several clocks for a pixel with many lights): the side fields wait
+        in a first-word-fall-through FIFO of this depth instead of a delay line, pushed
+        when the unit accepts a fragment and popped when its result leaves. The depth
+        must be at least the number of fragments the unit can hold; a full FIFO holds
+        the input back, so it can only cost throughput, never data.
 
     Members
     -------
@@ -47,9 +54,11 @@ class FragmentStage(wiring.Component):
     unit : the wrapped unit (its other ports, memories and state, are the caller's).
     """
 
-    def __init__(self, unit, fragment: dict, *, inputs=None, outputs=None, drop=()):
+    def __init__(self, unit, fragment: dict, *, inputs=None, outputs=None, drop=(),
+                 fifo_depth=None):
         self.unit = unit
         self.latency = unit.latency
+        self.fifo_depth = fifo_depth
         inputs = dict(inputs or {})
         outputs = dict(outputs or {})
         self.input_map = {f: inputs.get(f, f) for f in layout_fields(unit.input_layout)}
@@ -68,7 +77,8 @@ class FragmentStage(wiring.Component):
         self.out_fields = dict(self.side_fields)
         for f, dst in self.output_map.items():
             self.out_fields[dst] = out_shapes[f]
-        self.sideband = Sideband(unit, data.StructLayout(self.side_fields))
+        self.side_layout = data.StructLayout(self.side_fields)
+        self.sideband = None if fifo_depth else Sideband(unit, self.side_layout)
         super().__init__({
             "i": In(stream.Signature(data.StructLayout(fragment))),
             "o": Out(stream.Signature(data.StructLayout(self.out_fields))),
@@ -76,19 +86,37 @@ class FragmentStage(wiring.Component):
 
     def elaborate(self, platform):
         m = Module()
-        m.submodules.sideband = sb = self.sideband
         frag, out = self.i.payload, self.o.payload
-        m.d.comb += [
-            sb.i.valid.eq(self.i.valid),
-            self.i.ready.eq(sb.i.ready),
-            self.o.valid.eq(sb.o.valid),
-            sb.o.ready.eq(self.o.ready),
-        ]
+        if self.fifo_depth:
+            m.submodules.unit = unit = self.unit
+            m.submodules.side_fifo = side = fifo.SyncFIFO(width=self.side_layout.size,
+                                                          depth=self.fifo_depth)
+            unit_in, unit_out = unit.i.payload, unit.o.payload
+            side_in = data.View(self.side_layout, side.w_data)
+            side_out = data.View(self.side_layout, side.r_data)
+            m.d.comb += [
+                unit.i.valid.eq(self.i.valid & side.w_rdy),
+                self.i.ready.eq(unit.i.ready & side.w_rdy),
+                side.w_en.eq(self.i.valid & self.i.ready),
+                self.o.valid.eq(unit.o.valid),
+                unit.o.ready.eq(self.o.ready),
+                side.r_en.eq(self.o.valid & self.o.ready),
+            ]
+        else:
+            m.submodules.sideband = sb = self.sideband
+            unit_in, unit_out = sb.i.payload.unit, sb.o.payload.unit
+            side_in, side_out = sb.i.payload.side, sb.o.payload.side
+            m.d.comb += [
+                sb.i.valid.eq(self.i.valid),
+                self.i.ready.eq(sb.i.ready),
+                self.o.valid.eq(sb.o.valid),
+                sb.o.ready.eq(self.o.ready),
+            ]
         for f, src in self.input_map.items():
-            m.d.comb += getattr(sb.i.payload.unit, f).eq(getattr(frag, src))
+            m.d.comb += getattr(unit_in, f).eq(getattr(frag, src))
         for k in self.side_fields:
-            m.d.comb += getattr(sb.i.payload.side, k).eq(getattr(frag, k))
-            m.d.comb += getattr(out, k).eq(getattr(sb.o.payload.side, k))
+            m.d.comb += getattr(side_in, k).eq(getattr(frag, k))
+            m.d.comb += getattr(out, k).eq(getattr(side_out, k))
         for f, dst in self.output_map.items():
-            m.d.comb += getattr(out, dst).eq(getattr(sb.o.payload.unit, f))
+            m.d.comb += getattr(out, dst).eq(getattr(unit_out, f))
         return m

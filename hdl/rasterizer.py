@@ -52,6 +52,9 @@ class Rasterizer(wiring.Component):
     state : ``In(StructLayout({"x_max": unsigned(pixel_bits)}))``
         Screen width - 1; spans are clamped to [0, x_max]. Hold it constant while
         records are in flight.
+    busy : ``Out(1)``
+        A record is being walked or a span emitted (low: every accepted record's
+        fragments have left).
     o : ``Out(stream.Signature(StructLayout({...})))``
         One fragment per covered pixel: ``x``, ``y`` unsigned(pixel_bits); per plane
         the top frag_bits of its accumulator, signed(frag_bits) (q = q_hat 2**(F-2),
@@ -105,6 +108,7 @@ class Rasterizer(wiring.Component):
             "i": In(stream.Signature(self.input_layout)),
             "o": Out(stream.Signature(self.output_layout)),
             "state": In(self.state_layout),
+            "busy": Out(1),
         })
 
     def elaborate(self, platform):
@@ -222,4 +226,5 @@ class Rasterizer(wiring.Component):
                                         Mux(lower, rec.b_m, rec.u_m),
                                         Mux(lower, rec.b_md, rec.u_md))
                     m.d.sync += [left.eq(left - 1), xs.eq(xs_n), es.eq(es_n)]
+        m.d.comb += self.busy.eq(busy | active)
         return m

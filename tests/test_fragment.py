@@ -29,6 +29,21 @@ def test_stage_takes_renamed_fields_and_passes_the_rest():
     assert res.stalled_cycles > 50
 
 
+def test_fifo_side_channel_gives_the_same_stream():
+    dut = FragmentStage(ArctanRom(), FRAGMENT, inputs={"a": "coord"},
+                        outputs={"y": "coord"}, drop=["gone"], fifo_depth=8)
+    rng = np.random.default_rng(9)
+    n = 2000
+    frag = {"x": rng.integers(0, 4096, n), "coord": rng.integers(-32768, 32768, n),
+            "keep": rng.integers(0, 128, n), "gone": rng.integers(0, 8, n)}
+    p = ArctanParams()
+    want = fragment_stage(lambda d: arctan_model(p, d), frag, unit_inputs=["a"],
+                          inputs={"a": "coord"}, outputs={"y": "coord"}, drop=["gone"])
+    # the FIFO adds no clock: same timing as the delay line
+    res = run_cycle_check(dut, frag, want, seed=10)
+    assert res.stalled_cycles > 50
+
+
 def test_stage_names_missing_fields():
     with pytest.raises(ValueError, match=r"needs fragment fields \['a'\]"):
         FragmentStage(ArctanRom(), FRAGMENT)
