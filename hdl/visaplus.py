@@ -1,0 +1,290 @@
+"""The VISA+ pixel pipeline: triangle setup records in, depth-tested pixels out.
+
+``VisaPlusCore`` chains the stages (``model/render.py`` chains their models the same
+way, so the two frames are equal bit for bit):
+
+    Rasterizer -> Perspective -> BumpEngine -> ReflectedRay -> TextureSampler(u, v)
+    -> CubeSampler environment(R) -> CubeSampler diffuse(N') -> CubeSampler specular(R)
+    -> Lighting -> Blend -> DepthFramebuffer
+
+Each stage after the perspective unit is a ``FragmentStage``: it takes its fields from
+the fragment by name and the rest travel around it (a delay line on the unit's own
+enable, or for the variable-rate lighting stage a FIFO). The maps, the depth buffer
+and the frame buffer are outside the core, behind memory ports (the paper's separate
+memory chips); ``VisaPlusSim`` adds them as memories, a loader and a scan-out, for
+simulation.
+"""
+
+from amaranth.hdl import Module, Signal, unsigned
+from amaranth.lib import data, memory, stream, wiring
+from amaranth.lib.wiring import In, Out
+
+from hdl.blend import Blend
+from hdl.bump import BumpEngine
+from hdl.cube_sampler import CubeSampler
+from hdl.depth_framebuffer import DepthFramebuffer
+from hdl.fragment import FragmentStage, layout_fields
+from hdl.lighting import Lighting
+from hdl.perspective import Perspective
+from hdl.rasterizer import Rasterizer
+from hdl.reflect import ReflectedRay
+from hdl.texture_sampler import TextureSampler
+from model.formats import DEPTH
+from model.render import PipelineParams
+
+__all__ = ["MAP_BANKS", "VisaPlusCore", "VisaPlusSim"]
+
+#: The banked map memories, in the order of ``VisaPlusSim``'s memory numbers
+#: (memory 4 k + b is bank b of map k; then the depth buffer and the frame buffer).
+MAP_BANKS = ("bump", "texture", "environment", "diffuse", "specular")
+DEPTH_MEMORY = 4 * len(MAP_BANKS)
+COLOR_MEMORY = DEPTH_MEMORY + 1
+
+#: The side channel of the lighting stage holds more fragments than its pipeline can.
+LIGHTING_FIFO_DEPTH = 64
+
+
+class VisaPlusCore(wiring.Component):
+    """The pipeline without its memories.
+
+    Parameters
+    ----------
+    params : model.render.PipelineParams
+        Map sizes, frame-buffer size, light channels.
+
+    Members
+    -------
+    i : ``In(stream.Signature(Rasterizer.input_layout))``
+        Triangle setup records (``model/setup.py``).
+    o : ``Out(stream.Signature(DepthFramebuffer.output_layout))``
+        Every fragment after its depth test (``passed``); ignore it or count it.
+    busy : ``Out(1)``
+        A record or a fragment is still in the pipeline.
+    <stage>_state, materials, lights, global_ambient, mode : per-frame state (see each
+        stage); hold constant during a frame.
+    <map>_banks : ``Out(read port).array(4)`` for the bump map, the texture and the
+        environment, diffuse and specular cubes (``MAP_BANKS``).
+    depth_read, depth_write, color_write : the buffers' ports (see DepthFramebuffer).
+    """
+
+    def __init__(self, params: PipelineParams | None = None):
+        self.params = p = params or PipelineParams()
+        sp = p.stage_params()
+        self.rasterizer = Rasterizer()
+        self.perspective = Perspective()
+        b, t = sp["bump"], sp["texture"]
+        self.units = {
+            "bump": BumpEngine(map_width=b.map_width, map_height=b.map_height),
+            "reflect": ReflectedRay(),
+            "texture": TextureSampler(map_width=t.map_width, map_height=t.map_height),
+            "environment": CubeSampler(role="environment", face_size=p.cube_size),
+            "diffuse": CubeSampler(role="diffuse", face_size=p.cube_size),
+            "specular": CubeSampler(role="specular", face_size=p.cube_size),
+            "lighting": Lighting(light_channels=p.light_channels),
+            "blend": Blend(),
+            "framebuffer": DepthFramebuffer(x_bits=p.x_bits, y_bits=p.y_bits),
+        }
+        frag = layout_fields(self.perspective.output_layout)
+        drops = {
+            "bump": ["s", "t", "a00", "a10", "a20", "a01", "a11", "a21", "persp_clamped"],
+            "reflect": ["ex", "ey", "ez"],
+            "texture": ["u", "v"],
+            "environment": [],
+            "diffuse": [],
+            "specular": [],
+            "lighting": ["nx", "ny", "nz", "rx", "ry", "rz", "px", "py", "pz", "dr", "dg",
+                         "db", "sr", "sg", "sb", "exp", "zero", "bump_clamped"],
+            "blend": ["base_r", "base_g", "base_b", "spec_r", "spec_g", "spec_b", "tr", "tg",
+                      "tb", "cr", "cg", "cb", "er", "eg", "eb", "material"],
+            "framebuffer": None,  # everything but the unit's own fields
+        }
+        self.stages = {}
+        for name, unit in self.units.items():
+            drop = drops[name]
+            if drop is None:
+                drop = [f for f in frag if f not in layout_fields(unit.input_layout)]
+            stage = FragmentStage(unit, frag, drop=drop,
+                                  fifo_depth=LIGHTING_FIFO_DEPTH if name == "lighting" else None)
+            self.stages[name] = stage
+            frag = stage.out_fields
+        light = self.units["lighting"]
+        members = {
+            "i": In(stream.Signature(self.rasterizer.input_layout)),
+            "o": Out(stream.Signature(self.units["framebuffer"].output_layout)),
+            "busy": Out(1),
+            "rasterizer_state": In(self.rasterizer.state_layout),
+            "perspective_state": In(self.perspective.state_layout),
+            "materials": In(light.materials.shape()),
+            "lights": In(light.lights.shape()),
+            "global_ambient": In(light.global_ambient.shape()),
+            "mode": In(1),
+        }
+        for name in MAP_BANKS:
+            unit = self.units[name]
+            members[f"{name}_state"] = In(unit.state_layout)
+            members[f"{name}_banks"] = Out(unit.banks[0].signature).array(4)
+        fb = self.units["framebuffer"]
+        for port in ("depth_read", "depth_write", "color_write"):
+            members[port] = fb.signature.members[port]
+        super().__init__(members)
+
+    def elaborate(self, platform):
+        m = Module()
+        m.submodules.rasterizer = rast = self.rasterizer
+        m.submodules.perspective = persp = self.perspective
+        for name, stage in self.stages.items():
+            m.submodules[name] = stage
+        wiring.connect(m, wiring.flipped(self.i), rast.i)
+        wiring.connect(m, rast.o, persp.i)
+        prev = persp.o
+        for stage in self.stages.values():
+            m.d.comb += [stage.i.valid.eq(prev.valid), prev.ready.eq(stage.i.ready)]
+            for k in layout_fields(stage.i.payload.shape()):
+                m.d.comb += getattr(stage.i.payload, k).eq(getattr(prev.payload, k))
+            prev = stage.o
+        wiring.connect(m, prev, wiring.flipped(self.o))
+
+        m.d.comb += [rast.state.eq(self.rasterizer_state),
+                     persp.state.eq(self.perspective_state)]
+        light, blend = self.units["lighting"], self.units["blend"]
+        m.d.comb += [light.materials.eq(self.materials), light.lights.eq(self.lights),
+                     light.global_ambient.eq(self.global_ambient), light.mode.eq(self.mode),
+                     blend.materials.eq(self.materials)]
+        for name in MAP_BANKS:
+            unit = self.units[name]
+            m.d.comb += unit.state.eq(getattr(self, f"{name}_state"))
+            for k in range(4):
+                wiring.connect(m, unit.banks[k], wiring.flipped(getattr(self, f"{name}_banks")[k]))
+        fb = self.units["framebuffer"]
+        for port in ("depth_read", "depth_write", "color_write"):
+            wiring.connect(m, wiring.flipped(getattr(self, port)), getattr(fb, port))
+
+        # Fragments in flight: counted in at the rasterizer, out at the last stage.
+        in_flight = Signal(range(1 << 16), name="in_flight")
+        enter = rast.o.valid & rast.o.ready
+        leave = self.o.valid & self.o.ready
+        m.d.sync += in_flight.eq(in_flight + enter - leave)
+        m.d.comb += self.busy.eq(rast.busy | (in_flight != 0) | self.i.valid & self.i.ready)
+        return m
+
+
+LOAD_LAYOUT = data.StructLayout({"memory": unsigned(5), "addr": unsigned(20),
+                                 "data": unsigned(24)})
+
+
+class VisaPlusSim(wiring.Component):
+    """The core with its memories, a loader and a frame-buffer scan-out.
+
+    Members
+    -------
+    i : the core's setup-record stream.
+    load : ``In(stream.Signature(LOAD_LAYOUT))``, always ready: writes word ``data``
+        at ``addr`` of memory ``memory`` (4 k + b: bank b of ``MAP_BANKS[k]``;
+        ``DEPTH_MEMORY``, ``COLOR_MEMORY``). Only while the pipeline is idle.
+    dump : ``In(1)``: a pulse while ``busy`` is low starts the scan-out.
+    background : ``In(24)``: RGB888 of pixels no fragment wrote (their depth is still
+        the cleared all-ones, which no fragment can pass), so the frame buffer needs no
+        clearing: only the depth buffer does (it starts cleared).
+    pixels : ``Out(stream.Signature(unsigned(24)))``: the frame, in address order.
+    busy : ``Out(1)``; fragments, passed : ``Out(32)`` counters since reset.
+    The state ports of the core, unchanged.
+    """
+
+    def __init__(self, params: PipelineParams | None = None, *, map_init=None):
+        self.core = VisaPlusCore(params)
+        self.params = self.core.params
+        #: {map name: [bank contents] * 4}: initial map memories (for simulators where
+        #: loading through ``load`` would take too long); loads still work on top.
+        self.map_init = map_init or {}
+        members = {
+            "i": In(stream.Signature(self.core.rasterizer.input_layout)),
+            "load": In(stream.Signature(LOAD_LAYOUT)),
+            "dump": In(1),
+            "background": In(24),
+            "pixels": Out(stream.Signature(unsigned(24))),
+            "busy": Out(1),
+            "fragments": Out(32),
+            "passed": Out(32),
+        }
+        for name, member in self.core.signature.members.items():
+            if name.endswith("_state") or name in ("materials", "lights", "global_ambient",
+                                                   "mode"):
+                members[name] = member
+        super().__init__(members)
+
+    def elaborate(self, platform):
+        m = Module()
+        m.submodules.core = core = self.core
+        p = self.params
+        wiring.connect(m, wiring.flipped(self.i), core.i)
+        for name in self.signature.members:
+            if name.endswith("_state") or name in ("materials", "lights", "global_ambient",
+                                                   "mode"):
+                m.d.comb += getattr(core, name).eq(getattr(self, name))
+        ld = self.load.payload
+        m.d.comb += self.load.ready.eq(1)
+        # maps
+        for k, name in enumerate(MAP_BANKS):
+            for b in range(4):
+                port = getattr(core, f"{name}_banks")[b]
+                depth = 1 << len(port.addr)
+                init = self.map_init.get(name, [[]] * 4)[b]
+                mem = memory.Memory(shape=unsigned(len(port.data)), depth=depth, init=init)
+                m.submodules[f"{name}_bank{b}"] = mem
+                rd = mem.read_port()
+                m.d.comb += [rd.addr.eq(port.addr), rd.en.eq(port.en), port.data.eq(rd.data)]
+                wr = mem.write_port()
+                m.d.comb += [wr.addr.eq(ld.addr), wr.data.eq(ld.data),
+                             wr.en.eq(self.load.valid & (ld.memory == 4 * k + b))]
+        # depth buffer: the core's port, and the loader's (never at the same time)
+        pixels = 1 << (p.x_bits + p.y_bits)
+        m.submodules.depth = depth = memory.Memory(shape=unsigned(24), depth=pixels,
+                                                   init=[DEPTH.max_code] * pixels)
+        d_wr = depth.write_port()
+        load_depth = self.load.valid & (ld.memory == DEPTH_MEMORY)
+        m.d.comb += [
+            d_wr.addr.eq(core.depth_write.addr),
+            d_wr.data.eq(core.depth_write.data),
+            d_wr.en.eq(core.depth_write.en),
+        ]
+        with m.If(load_depth):
+            m.d.comb += [d_wr.addr.eq(ld.addr), d_wr.data.eq(ld.data), d_wr.en.eq(1)]
+        wiring.connect(m, depth.read_port(transparent_for=(d_wr,)), core.depth_read)
+        d_scan = depth.read_port()
+        # frame buffer: the core writes, the loader clears, the scan-out reads
+        m.submodules.color = color = memory.Memory(shape=unsigned(24), depth=pixels, init=[])
+        c_wr = color.write_port()
+        load_color = self.load.valid & (ld.memory == COLOR_MEMORY)
+        m.d.comb += [c_wr.addr.eq(core.color_write.addr), c_wr.data.eq(core.color_write.data),
+                     c_wr.en.eq(core.color_write.en)]
+        with m.If(load_color):
+            m.d.comb += [c_wr.addr.eq(ld.addr), c_wr.data.eq(ld.data), c_wr.en.eq(1)]
+        # scan-out: address counter -> read port -> pixels stream (one clock of latency)
+        c_rd = color.read_port()
+        scanning = Signal(name="scanning")
+        addr = Signal(range(pixels + 1), name="scan_addr")
+        have = Signal(name="scan_have")   # the read port holds the word at addr - 1
+        advance = ~have | self.pixels.ready
+        m.d.comb += [c_rd.addr.eq(addr), c_rd.en.eq(advance),
+                     d_scan.addr.eq(addr), d_scan.en.eq(advance),
+                     self.pixels.valid.eq(have)]
+        with m.If(d_scan.data == DEPTH.max_code):
+            m.d.comb += self.pixels.payload.eq(self.background)
+        with m.Else():
+            m.d.comb += self.pixels.payload.eq(c_rd.data)
+        with m.If(advance):
+            m.d.sync += have.eq(scanning & (addr < pixels))
+            with m.If(scanning & (addr < pixels)):
+                m.d.sync += addr.eq(addr + 1)
+            with m.Elif(scanning):
+                m.d.sync += scanning.eq(0)
+        with m.If(self.dump & ~core.busy & ~scanning & ~have):
+            m.d.sync += [scanning.eq(1), addr.eq(0)]
+        # results are always taken; count them
+        m.d.comb += core.o.ready.eq(1)
+        with m.If(core.o.valid):
+            m.d.sync += self.fragments.eq(self.fragments + 1)
+            with m.If(core.o.payload.passed):
+                m.d.sync += self.passed.eq(self.passed + 1)
+        m.d.comb += self.busy.eq(core.busy | scanning | have)
+        return m

@@ -1,0 +1,139 @@
+"""One frame as the simulation top takes it: loads, state, records; and its runners.
+
+``FrameProgram`` turns ``model.render.FrameInputs`` into plain integers: the memory
+loads (``VisaPlusSim.load``), the value of every state port, and the setup records as
+payload words. The Amaranth-simulator runner is here; the cocotb benches (Icarus,
+Verilator) read the same program from a file (``tb/cocotb_frame.py``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from amaranth.sim import Simulator
+
+from hdl.visaplus import COLOR_MEMORY, DEPTH_MEMORY, MAP_BANKS, VisaPlusSim
+from model.bump import bump_banks
+from model.cube_sampler import cube_banks
+from model.lighting import state_records
+from model.render import FrameInputs
+from model.texture_sampler import texture_banks
+from tb.payload import pack
+
+__all__ = ["FrameProgram", "frame_program", "run_amaranth"]
+
+STATE_PORTS = ("rasterizer_state", "perspective_state", "materials", "lights",
+               "global_ambient", "mode", *(f"{m}_state" for m in MAP_BANKS))
+
+
+@dataclass
+class FrameProgram:
+    loads: np.ndarray        # (n, 3) memory, addr, data
+    state: dict              # port name -> int (its packed bits)
+    records: list            # setup-record payload words
+    background: int
+    pixels: int              # words the scan-out sends
+    width: int
+    height: int
+
+
+def _material_rows(state):
+    return [{"enable": int(e), "bilinear": int(b)}
+            for e, b in zip(state["enable"], state["bilinear"], strict=True)]
+
+
+def _bits(port_shape, value) -> int:
+    return int(port_shape.const(value).as_bits())
+
+
+def map_banks(fi: FrameInputs) -> dict:
+    """{map name: the four bank contents}, in the memories' word layout."""
+    banks = {"bump": bump_banks(fi.maps["bump"]), "texture": texture_banks(fi.maps["texture"])}
+    for role in ("environment", "diffuse", "specular"):
+        banks[role] = cube_banks(fi.maps[role])
+    return banks
+
+
+def frame_program(fi: FrameInputs, top: VisaPlusSim) -> FrameProgram:
+    core = top.core
+    st = fi.states
+    records = fi.setup.records
+    n = len(next(iter(records.values()))) if records else 0
+    words = [pack(core.rasterizer.input_layout, records, k) for k in range(n)]
+    light = state_records(st["lighting"])
+    values = {
+        "rasterizer_state": st["rasterizer"],
+        "perspective_state": st["perspective"],
+        "materials": light["materials"],
+        "lights": light["lights"],
+        "global_ambient": light["global_ambient"],
+        "mode": light["mode"],
+    }
+    for name in MAP_BANKS:
+        values[f"{name}_state"] = _material_rows(st[name])
+    state = {}
+    for port in STATE_PORTS:
+        shape = top.signature.members[port].shape
+        state[port] = (int(values[port]) if port == "mode" else _bits(shape, values[port]))
+    banks = map_banks(fi)
+    loads = []
+    for k, name in enumerate(MAP_BANKS):
+        for b, contents in enumerate(banks[name]):
+            c = np.asarray(contents, np.int64)
+            loads.append(np.stack([np.full(c.size, 4 * k + b), np.arange(c.size), c], axis=1))
+    assert DEPTH_MEMORY and COLOR_MEMORY  # the buffers start cleared: nothing to load
+    return FrameProgram(loads=np.concatenate(loads), state=state, records=words,
+                        background=fi.background,
+                        pixels=1 << (fi.params.x_bits + fi.params.y_bits),
+                        width=fi.width, height=fi.height)
+
+
+def run_amaranth(fi: FrameInputs, *, progress=None) -> dict:
+    """Render ``fi`` on ``VisaPlusSim`` in Amaranth's simulator: frame-buffer words,
+    clocks spent on records (first record to idle), and the fragment counters."""
+    top = VisaPlusSim(fi.params, map_init=map_banks(fi))  # maps preloaded: no load clocks
+    prog = frame_program(fi, top)
+    out = {"words": [], "load_clocks": 0, "render_clocks": 0}
+
+    async def bench(ctx):
+        for port, v in prog.state.items():
+            ctx.set(getattr(top, port).as_value() if port != "mode" else top.mode, v)
+        ctx.set(top.background, prog.background)
+        clocks = 0
+        payload = top.i.payload.as_value()
+        for k, word in enumerate(prog.records):
+            ctx.set(payload, word)
+            ctx.set(top.i.valid, 1)
+            while True:
+                ready = ctx.get(top.i.ready)
+                await ctx.tick()
+                clocks += 1
+                if ready:
+                    break
+            if progress and k % 64 == 0:
+                progress(k, len(prog.records))
+        ctx.set(top.i.valid, 0)
+        while ctx.get(top.busy):
+            await ctx.tick()
+            clocks += 1
+        out["render_clocks"] = clocks
+        out["fragments"] = ctx.get(top.fragments)
+        out["passed"] = ctx.get(top.passed)
+        ctx.set(top.dump, 1)
+        await ctx.tick()
+        ctx.set(top.dump, 0)
+        ctx.set(top.pixels.ready, 1)
+        while len(out["words"]) < prog.pixels:
+            if ctx.get(top.pixels.valid):
+                out["words"].append(ctx.get(top.pixels.payload))
+            await ctx.tick()
+
+    sim = Simulator(top)
+    sim.add_clock(1e-6)
+    sim.add_testbench(bench)
+    t0 = time.perf_counter()
+    sim.run()
+    out["seconds"] = time.perf_counter() - t0
+    return out
