@@ -78,7 +78,9 @@ class FragmentStage(wiring.Component):
         for f, dst in self.output_map.items():
             self.out_fields[dst] = out_shapes[f]
         self.side_layout = data.StructLayout(self.side_fields)
-        self.sideband = None if fifo_depth else Sideband(unit, self.side_layout)
+        # with nothing to carry, the unit alone (no zero-width side registers)
+        self.sideband = (None if fifo_depth or not self.side_fields
+                         else Sideband(unit, self.side_layout))
         super().__init__({
             "i": In(stream.Signature(data.StructLayout(fragment))),
             "o": Out(stream.Signature(data.StructLayout(self.out_fields))),
@@ -101,6 +103,16 @@ class FragmentStage(wiring.Component):
                 self.o.valid.eq(unit.o.valid),
                 unit.o.ready.eq(self.o.ready),
                 side.r_en.eq(self.o.valid & self.o.ready),
+            ]
+        elif self.sideband is None:
+            m.submodules.unit = unit = self.unit
+            unit_in, unit_out = unit.i.payload, unit.o.payload
+            side_in = side_out = None
+            m.d.comb += [
+                unit.i.valid.eq(self.i.valid),
+                self.i.ready.eq(unit.i.ready),
+                self.o.valid.eq(unit.o.valid),
+                unit.o.ready.eq(self.o.ready),
             ]
         else:
             m.submodules.sideband = sb = self.sideband

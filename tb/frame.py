@@ -8,8 +8,10 @@ Verilator) read the same program from a file (``tb/cocotb_frame.py``).
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from amaranth.sim import Simulator
@@ -22,7 +24,7 @@ from model.render import FrameInputs
 from model.texture_sampler import texture_banks
 from tb.payload import pack
 
-__all__ = ["FrameProgram", "frame_program", "run_amaranth"]
+__all__ = ["FrameProgram", "frame_program", "run_amaranth", "run_cocotb"]
 
 STATE_PORTS = ("rasterizer_state", "perspective_state", "materials", "lights",
                "global_ambient", "mode", *(f"{m}_state" for m in MAP_BANKS))
@@ -137,3 +139,58 @@ def run_amaranth(fi: FrameInputs, *, progress=None) -> dict:
     sim.run()
     out["seconds"] = time.perf_counter() - t0
     return out
+
+
+def run_cocotb(fi: FrameInputs, sim: str, *, build_root: Path = Path("build/sim"),
+               progress_every: int = 0, log=print) -> dict:
+    """Render ``fi`` on the exported ``VisaPlusSim`` with cocotb on ``sim`` ("verilator"
+    or "icarus"). The build is kept per parameter set, so later frames reuse it."""
+    from cocotb_tools.runner import get_runner
+
+    from hdl.export import export_design
+    from tb.lint import waiver_args
+
+    p = fi.params
+    tag = (f"{sim}-x{p.x_bits}y{p.y_bits}-t{p.texture_size}b{p.bump_size}c{p.cube_size}"
+           f"l{p.light_channels}")
+    build = (build_root / tag).resolve()
+    top = VisaPlusSim(p)
+    prog = frame_program(fi, top)
+    src = build / "visaplus_sim.v"
+    stamp = build / "built"
+    runner = get_runner(sim)
+    if not stamp.exists():
+        log(f"exporting and building the pipeline for {sim} in {build} ...")
+        t0 = time.perf_counter()
+        export_design(VisaPlusSim(p), "visaplus_sim", src)
+        runner.build(sources=[src], hdl_toplevel="visaplus_sim", build_dir=build,
+                     timescale=("1ns", "1ps"), always=True,
+                     build_args=[*waiver_args(), "-O2", "--x-assign", "fast",
+                                 "--x-initial", "fast"] if sim == "verilator" else [])
+        stamp.write_text(f"{time.perf_counter() - t0:.1f}\n")
+    frame_file, result_file = build / "frame.npz", build / "result.npz"
+    names = list(prog.state)
+    # state words and records are wider than 64 bits: stored as text
+    np.savez(frame_file, loads=prog.loads, state_names=np.array(names, dtype=str),
+             state_values=np.array([str(prog.state[n]) for n in names], dtype=str),
+             background=prog.background, pixels=prog.pixels,
+             records=np.array([f"{w:x}" for w in prog.records], dtype=str))
+    if result_file.exists():
+        result_file.unlink()
+    root = Path(__file__).resolve().parent.parent
+    runner.test(test_module="tb.cocotb_frame", hdl_toplevel="visaplus_sim",
+                hdl_toplevel_lang="verilog", build_dir=build, test_dir=build,
+                extra_env={"PYTHONPATH": os.pathsep.join([str(root),
+                                                          os.environ.get("PYTHONPATH", "")]),
+                           "VISAPLUS_FRAME": str(frame_file),
+                           "VISAPLUS_RESULT": str(result_file),
+                           "VISAPLUS_PROGRESS": str(progress_every)})
+    if not result_file.exists():
+        raise RuntimeError(f"the {sim} frame bench failed; see its log in {build}")
+    res = np.load(result_file)
+    return {"words": res["words"].tolist(), "render_clocks": int(res["render_clocks"]),
+            "load_clocks": int(res["load_clocks"]), "fragments": int(res["fragments"]),
+            "passed": int(res["passed"]),
+            "seconds": float(res["seconds_load"] + res["seconds_render"] + res["seconds_dump"]),
+            "seconds_render": float(res["seconds_render"]), "build_seconds":
+            float(stamp.read_text())}
