@@ -519,15 +519,17 @@ def psnr(a, b) -> float:
 
 
 def image_error(a, b) -> dict:
-    """{psnr_db, max_abs, mean_abs, differing_pixels} of two 8-bit images (H, W, 3);
-    max/mean over channel values, in 8-bit steps; a pixel differs if any channel
-    does."""
+    """{psnr_db, max_abs, mean_abs, differing_pixels, pixels_over_4, pixels_over_16} of
+    two 8-bit images (H, W, 3); max/mean over channel values, in 8-bit steps; a pixel
+    differs if any channel does (is over k if any channel differs by more than k)."""
     ai, bi = _check_pair(a, b)
     diff = np.abs(ai - bi)
     per_pixel = diff.reshape(diff.shape[0], diff.shape[1], -1) if diff.ndim >= 2 else diff
     return {"psnr_db": psnr(a, b), "max_abs": int(diff.max(initial=0)),
             "mean_abs": float(diff.mean()) if diff.size else 0.0,
-            "differing_pixels": int(np.count_nonzero(per_pixel.any(axis=-1)))}
+            "differing_pixels": int(np.count_nonzero(per_pixel.any(axis=-1))),
+            "pixels_over_4": int(np.count_nonzero((per_pixel > 4).any(axis=-1))),
+            "pixels_over_16": int(np.count_nonzero((per_pixel > 16).any(axis=-1)))}
 
 
 def main(argv=None):

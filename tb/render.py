@@ -78,7 +78,8 @@ def render(scene, backend: str, *, reference: bool = True, log=print) -> tuple:
         err = image_error(model_img, ref8)
         report["against_float64"] = err
         log(f"float64 reference: PSNR {err['psnr_db']:.2f} dB, max error {err['max_abs']}, "
-            f"{err['differing_pixels']} pixels differ ({time.perf_counter() - t2:.1f} s)")
+            f"{err['differing_pixels']} pixels differ, {err['pixels_over_4']} by more than 4 "
+            f"steps, {err['pixels_over_16']} by more than 16 ({time.perf_counter() - t2:.1f} s)")
     return image, report
 
 
