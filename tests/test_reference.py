@@ -393,13 +393,15 @@ def test_image_error_and_psnr():
     b = a.copy()
     assert psnr(a, b) == math.inf
     assert image_error(a, b) == {"psnr_db": math.inf, "max_abs": 0, "mean_abs": 0.0,
-                                 "differing_pixels": 0}
+                                 "differing_pixels": 0, "pixels_over_4": 0,
+                                 "pixels_over_16": 0}
     b[1, 2] = (10, 0, 3)
     b[3, 4, 1] = 255
     mse = (100 + 9 + 255 ** 2) / 60
     assert psnr(a, b) == pytest.approx(10 * math.log10(255 ** 2 / mse))
     err = image_error(a, b)
     assert err["max_abs"] == 255 and err["differing_pixels"] == 2
+    assert err["pixels_over_4"] == 2 and err["pixels_over_16"] == 1  # (10,0,3) and 255
     assert err["mean_abs"] == pytest.approx((10 + 3 + 255) / 60)
     with pytest.raises(TypeError, match="uint8"):
         psnr(a, b.astype(np.float64))
