@@ -26,15 +26,22 @@ class CycleCheckResult:
     transfers_in: int
     transfers_out: int
     stalled_cycles: int  # o.valid high while o.ready low
+    busy_cycles: int = 0  # i.valid high while a busy model (one with busy()) refuses input
 
 
 def run_cycle_check(dut, inputs: dict, expected: dict, *, seed: int = 0,
                     p_valid: float = 0.75, p_ready: float = 0.75,
-                    vcd: str | None = None, after=None) -> CycleCheckResult:
+                    vcd: str | None = None, after=None, model=None, ports=None,
+                    clocks_per_vector: int = 1) -> CycleCheckResult:
     """Drive every vector of ``inputs`` through ``dut`` and check each clock.
 
     ``expected`` holds the model's output fields, one element per input vector.
     ``after(ctx)``, if given, is called once every result is in (to read memories, say).
+    ``model``: the cycle model (default: the shared stall rule with ``dut.latency``); any
+    object with ``outputs(out_ready)`` and ``clock(in_valid, token, out_ready)``, such as
+    the lighting stage's. ``ports``: {member name: value} set once before the first clock
+    (per-frame state). ``clocks_per_vector``: at most this many clocks per vector when
+    never stalled (for the time limit).
     Raises ``AssertionError`` naming the clock and the vector at the first mismatch.
     """
     n = len(next(iter(inputs.values())))
@@ -42,12 +49,15 @@ def run_cycle_check(dut, inputs: dict, expected: dict, *, seed: int = 0,
     out_layout = dut.o.payload.shape()
     words = [pack(in_layout, inputs, k) for k in range(n)]
     rng = np.random.default_rng(seed)
-    model = StallPipelineModel(dut.latency)
+    model = model if model is not None else StallPipelineModel(dut.latency)
     result = CycleCheckResult(0, 0, 0, 0)
     # Enough clocks for every vector even at the worst random rates, plus a margin.
-    limit = int(n / max(min(p_valid, p_ready), 0.05) * 4) + 100 + dut.latency
+    limit = (int(n * clocks_per_vector / max(min(p_valid, p_ready), 0.05) * 4) + 100
+             + dut.latency)
 
     async def bench(ctx):
+        for port, value in (ports or {}).items():
+            ctx.set(getattr(dut, port), value)
         i_payload = dut.i.payload.as_value()
         o_payload = dut.o.payload.as_value()
         sent = received = 0
@@ -69,6 +79,8 @@ def run_cycle_check(dut, inputs: dict, expected: dict, *, seed: int = 0,
             where = f"clock {result.cycles}"
             assert got_ready == want_ready, f"{where}: i.ready={got_ready}, model says {want_ready}"
             assert got_valid == want_valid, f"{where}: o.valid={got_valid}, model says {want_valid}"
+            if in_valid and getattr(model, "busy", lambda: False)():
+                result.busy_cycles += 1
             if want_valid:
                 assert token == received, f"{where}: model order broken ({token} != {received})"
                 got = unpack(out_layout, ctx.get(o_payload))

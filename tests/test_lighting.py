@@ -1,11 +1,9 @@
 # amaranth: UnusedElaboratable=no
 # (components whose constructor raises are never elaborated, by design)
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
 from amaranth.hdl import Fragment
-from amaranth.sim import Simulator
 
 import hdl.lighting
 import hdl.normalize
@@ -34,86 +32,24 @@ from model.lighting import (
 )
 from model.pipeline import StallPipelineModel
 from model.scene import Camera, Light, Material, Scene
-from tb.payload import pack, take, unpack
+from tb.amaranth_sim import CycleCheckResult, run_cycle_check
 
 # ---------------------------------------------------------------------------------------
-# Cycle-by-cycle check: tb/amaranth_sim.py's loop, with the state ports driven and the
+# Cycle-by-cycle check: tb/amaranth_sim.py's harness with the state ports driven and the
 # lighting stage's own cycle model (a pixel takes K rounds in the first stage).
-
-
-@dataclass
-class CycleCheckResult:
-    cycles: int
-    transfers_in: int
-    transfers_out: int
-    stalled_cycles: int  # o.valid high while o.ready low
-    busy_cycles: int     # i.valid high while i.ready low because of a pixel's rounds
 
 
 def run_lighting_check(dut, state: dict, inputs: dict, expected: dict, *, seed: int = 0,
                        p_valid: float = 0.75, p_ready: float = 0.75) -> CycleCheckResult:
     """Drive every vector through ``dut`` with ``state`` on its state ports and check
     o.valid, o.payload and i.ready at every clock against LightingCycleModel."""
-    n = len(next(iter(inputs.values())))
-    in_layout = dut.i.payload.shape()
-    out_layout = dut.o.payload.shape()
-    words = [pack(in_layout, inputs, k) for k in range(n)]
     k_rounds = rounds(state, dut.params.light_channels)
-    rng = np.random.default_rng(seed)
-    model = LightingCycleModel(dut.latency, k_rounds)
-    result = CycleCheckResult(0, 0, 0, 0, 0)
-    limit = int(n * k_rounds / max(min(p_valid, p_ready), 0.05) * 4) + 100 + dut.latency
     recs = state_records(state)
-
-    async def bench(ctx):
-        for port in ("materials", "lights", "global_ambient", "mode"):
-            ctx.set(getattr(dut, port), recs[port])
-        i_payload = dut.i.payload.as_value()
-        o_payload = dut.o.payload.as_value()
-        sent = received = 0
-        holding = False
-        while received < n:
-            if result.cycles > limit:
-                raise AssertionError(f"only {received} of {n} results after {limit} clocks")
-            if not holding and sent < n and rng.random() < p_valid:
-                holding = True
-                ctx.set(i_payload, words[sent])
-            in_valid = holding
-            out_ready = bool(rng.random() < p_ready)
-            ctx.set(dut.i.valid, in_valid)
-            ctx.set(dut.o.ready, out_ready)
-            want_valid, token, want_ready = model.outputs(out_ready)
-            got_valid = ctx.get(dut.o.valid)
-            got_ready = ctx.get(dut.i.ready)
-            where = f"clock {result.cycles}"
-            assert got_ready == want_ready, f"{where}: i.ready={got_ready}, model says {want_ready}"
-            assert got_valid == want_valid, f"{where}: o.valid={got_valid}, model says {want_valid}"
-            if in_valid and model.busy():
-                result.busy_cycles += 1
-            if want_valid:
-                assert token == received, f"{where}: model order broken ({token} != {received})"
-                got = unpack(out_layout, ctx.get(o_payload))
-                want = take(expected, token)
-                assert got == want, (f"{where}: vector {token} input {take(inputs, token)}: "
-                                     f"output {got}, model {want}")
-                if out_ready:
-                    received += 1
-                else:
-                    result.stalled_cycles += 1
-            accepted = model.clock(in_valid, sent if in_valid else None, out_ready)
-            if accepted:
-                sent += 1
-                holding = False
-            await ctx.tick()
-            result.cycles += 1
-        result.transfers_in = sent
-        result.transfers_out = received
-
-    sim = Simulator(dut)
-    sim.add_clock(1e-6)
-    sim.add_testbench(bench)
-    sim.run()
-    return result
+    return run_cycle_check(dut, inputs, expected, seed=seed, p_valid=p_valid,
+                           p_ready=p_ready, model=LightingCycleModel(dut.latency, k_rounds),
+                           ports={k: recs[k] for k in ("materials", "lights",
+                                                       "global_ambient", "mode")},
+                           clocks_per_vector=k_rounds)
 
 
 # ---------------------------------------------------------------------------------------
