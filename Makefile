@@ -18,7 +18,7 @@ BACKEND ?= verilator
 
 help:
 	@echo "make render    main job: the default scene through the hardware (Verilator) -> build/render.png"
-	@echo "               (SCENE=..., BACKEND=verilator|icarus|amaranth|model; python -m tb.render --help)"
+	@echo "               (SCENE=..., BACKEND=verilator|cocotb-verilator|icarus|amaranth|model; python -m tb.render --help)"
 	@echo "make report    Verilog of every unit + accuracy report (build/)"
 	@echo "make test      set up, lint, and run the default test suite"
 	@echo "make long      the long sweeps (exhaustive RTL runs), marked 'long'"

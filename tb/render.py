@@ -3,9 +3,13 @@
     python -m tb.render [--scene scenes/default.toml] [--backend verilator]
                         [--size 512 | --width W --height H] [--out build/render.png]
 
-Back ends: ``verilator`` and ``icarus`` run the exported Verilog of the whole pipeline
-(``hdl/visaplus.py``) under cocotb; ``amaranth`` runs the Amaranth design in its own
-simulator (slow: small frames); ``model`` runs the bit-exact golden model only. Every
+Back ends: ``verilator`` (the default) runs the exported Verilog of the whole pipeline
+(``hdl/visaplus.py``) in the Verilator C++ harness of ``tb/fast_frame.py`` (no Python
+per clock); ``cocotb-verilator`` and ``icarus`` run the same Verilog under the cocotb
+bench ``tb/cocotb_frame.py`` (the same port protocol, slower); ``amaranth`` runs the
+Amaranth design in its own simulator (slow: small frames); ``model`` runs the bit-exact
+golden model only. The first Verilator run of a design exports and compiles it (minutes);
+the build is cached under ``build/sim`` by a hash of the sources. Every
 hardware frame is compared with the model's, pixel for pixel, and the model's with the
 float64 reference renderer (PSNR, maximum error). The figures are printed and written
 as JSON (``--report``).
@@ -32,7 +36,7 @@ from model.scene_file import MAX_FRAME, load_scene
 
 __all__ = ["main", "render"]
 
-BACKENDS = ("verilator", "icarus", "amaranth", "model")
+BACKENDS = ("verilator", "cocotb-verilator", "icarus", "amaranth", "model")
 #: largest --size, --width, --height (the scene files' limit, model/scene_file.py)
 MAX_RESOLUTION = MAX_FRAME
 
@@ -55,9 +59,12 @@ def render(scene, backend: str, *, reference: bool = True, log=print) -> tuple:
         if backend == "amaranth":
             from tb.frame import run_amaranth
             res = run_amaranth(fi)
+        elif backend == "verilator":
+            from tb.fast_frame import run_verilator_cpp
+            res = run_verilator_cpp(fi, log=log)
         else:
             from tb.frame import run_cocotb
-            res = run_cocotb(fi, backend, progress_every=256, log=log)
+            res = run_cocotb(fi, backend.removeprefix("cocotb-"), progress_every=256, log=log)
         image = color_image(fi, res["words"])
         clocks = res["render_clocks"]
         differ = int((image != model_img).any(axis=2).sum())
@@ -68,6 +75,9 @@ def render(scene, backend: str, *, reference: bool = True, log=print) -> tuple:
             "fragments": res["fragments"], "passed": res["passed"],
             "load_clocks": res.get("load_clocks", 0),
             "seconds": res["seconds"],
+            "simulator": {"verilator": "Verilator C++ harness (tb/fast_frame.py)",
+                          "cocotb-verilator": "cocotb on Verilator", "icarus": "cocotb on Icarus",
+                          "amaranth": "Amaranth simulator"}[backend],
             "equals_model": differ == 0 and res["fragments"] == model_stats["fragments"],
             "pixels_differing_from_model": differ,
         }
@@ -188,6 +198,10 @@ def main(argv=None) -> int:
             msg = f"{scene.source}: {msg}"
         print(f"{ap.prog}: error: {msg}", file=sys.stderr)
         return 2
+    except RuntimeError as e:  # the simulator's build or run failed (tb/fast_frame.py)
+        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        print(f"{ap.prog}: error: the {args.backend} run failed: {msg}", file=sys.stderr)
+        return 1
     png = io.BytesIO()
     Image.fromarray(np.asarray(image)).save(png, format="PNG")
     text = json.dumps(report, indent=2, default=float) + "\n"

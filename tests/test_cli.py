@@ -101,7 +101,7 @@ def tiny(tmp_path) -> Path:
 
 HELP = {
     "tb.render": ("--scene", "--backend", "--size", "--width", "--height", "--out", "--report",
-                  "--no-reference", "verilator", "icarus", "amaranth", "model"),
+                  "--no-reference", "verilator", "cocotb-verilator", "icarus", "amaranth", "model"),
     "model.accuracy": ("--out", "--unit", "--markdown"),
     "hdl.export": ("--out", "--unit"),
     "hdl.synth": ("--unit", "--seeds", "--speeds", "--freq", "--jobs", "--build", "--out",
