@@ -18,6 +18,7 @@ from pathlib import Path
 from amaranth import __version__ as amaranth_version
 from amaranth.back import verilog
 
+from model.output_paths import dir_problem
 from tb.units import UNITS, component
 
 __all__ = ["export_design", "export_unit", "main", "module_name"]
@@ -56,6 +57,9 @@ def main(argv=None) -> int:
     ap.add_argument("--unit", action="append", choices=list(UNITS),
                     help="unit to export (repeatable; default: all)")
     args = ap.parse_args(argv)
+    problem = dir_problem(args.out)
+    if problem:
+        ap.error(f"argument --out: cannot write into '{args.out}': {problem}")
     for unit in args.unit or list(UNITS):
         path = export_unit(unit, args.out)
         print(f"{unit:12s} -> {path} ({path.stat().st_size} bytes)", flush=True)

@@ -17,6 +17,7 @@ import sys
 import time
 from pathlib import Path
 
+from model.output_paths import file_problem
 from tb.units import UNITS, model_module
 
 __all__ = ["collect", "main", "markdown_table"]
@@ -74,6 +75,9 @@ def main(argv=None) -> int:
     ap.add_argument("--markdown", action="store_true",
                     help="print the summary as a Markdown table (as in the README)")
     args = ap.parse_args(argv)
+    problem = file_problem(args.out)
+    if problem:
+        ap.error(f"argument --out: cannot write '{args.out}': {problem}")
     reports = collect(args.unit or list(UNITS), progress=lambda s: print(s, flush=True))
     print()
     print(markdown_table(reports))
@@ -83,7 +87,9 @@ def main(argv=None) -> int:
             print("    formats: " + ", ".join(f"{k} {v}" for k, v in r["formats"].items()))
             print("\n".join(_extras(r)))
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(reports, indent=2) + "\n")
+    tmp = args.out.with_name(f".{args.out.name}.tmp")
+    tmp.write_text(json.dumps(reports, indent=2) + "\n")
+    tmp.replace(args.out)  # never a half-written report
     print(f"\nwrote {args.out}")
     return 0
 

@@ -30,6 +30,7 @@ import numpy as np
 from PIL import Image
 
 from model.maps import SceneError
+from model.output_paths import file_problem
 from model.reference import image_error, render_reference, to_uint8
 from model.render import color_image, frame_inputs, render_model
 from model.scene_file import MAX_FRAME, load_scene
@@ -116,20 +117,6 @@ def _resolution(text: str) -> int:
     return value
 
 
-def _output_problem(path: Path) -> str | None:
-    """Why ``path`` cannot be written (checked before the frame is rendered), or None."""
-    if path.is_dir():
-        return "is a directory"
-    parent = path.parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir():
-        return f"{parent} is not a directory"
-    if not os.access(parent, os.W_OK | os.X_OK):
-        return f"cannot write in {parent}"
-    return None
-
-
 def _write_atomic(outputs: dict[Path, bytes]) -> None:
     """Write every file under a temporary name in its own directory, then rename each
     into place: a failure or an interrupt leaves no file half written."""
@@ -175,7 +162,7 @@ def main(argv=None) -> int:
     if args.out.suffix.lower() != ".png":
         ap.error(f"argument --out: expected a file name ending in .png, got '{args.out}'")
     for option, path in (("--out", args.out), ("--report", args.report)):
-        problem = _output_problem(path)
+        problem = file_problem(path)
         if problem:
             ap.error(f"argument {option}: cannot write '{path}': {problem}")
     if args.out.resolve() == args.report.resolve():

@@ -28,8 +28,6 @@ ROOT = Path(__file__).resolve().parent.parent
 
 #: Known faults of tools other than tb.render, each pinned by a strict xfail: when one is
 #: fixed its test passes, pytest reports XPASS(strict) as a failure, and the mark goes.
-UNCHECKED_OUT = pytest.mark.xfail(strict=True, reason="writes --out only after the work, "
-                                  "without checking it first: a traceback")
 SYNTH_FREQ = pytest.mark.xfail(strict=True, reason="hdl/synth.py takes any --freq (0, "
                                "negative, nan, inf) and hands it to nextpnr")
 SYNTH_OUT = pytest.mark.xfail(strict=True, reason="hdl/synth.py checks --out only after "
@@ -281,7 +279,6 @@ def test_accuracy_bad_unit(outdir):
     assert files_under(outdir) == set()
 
 
-@UNCHECKED_OUT
 @pytest.mark.parametrize("where", ["under_a_file", "a_directory"])
 def test_accuracy_unwritable_out(outdir, tmp_path, where):
     blocker = tmp_path / "file"
@@ -298,7 +295,6 @@ def test_export_bad_unit(outdir):
     assert files_under(outdir) == set()
 
 
-@UNCHECKED_OUT
 def test_export_out_is_a_file(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("x")
