@@ -3,7 +3,9 @@
 Run by ``tests/test_cocotb.py`` through ``cocotb_tools.runner``; configured by the
 environment: ``VISAPLUS_UNIT`` (unit name), ``VISAPLUS_PARAMS`` (JSON of width
 parameters), ``VISAPLUS_VECTORS`` (random vectors after the edge vectors),
-``VISAPLUS_SEED``, ``VISAPLUS_EXHAUSTIVE`` (1: the model's ``exhaustive_inputs``).
+``VISAPLUS_SEED``, ``VISAPLUS_EXHAUSTIVE`` (1: the model's ``exhaustive_inputs``),
+``VISAPLUS_RESULT`` (optional: a JSON file for the vector and clock counts and the
+seconds from reset to the last check, written by ``tb/bench.py``'s runs).
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import time
 
 import cocotb
 import numpy as np
@@ -64,6 +67,7 @@ async def unit_matches_model(dut):
     checker = CycleChecker(dut, clk, design.latency)
     cocotb.start_soon(sink.run())
     cocotb.start_soon(checker.run())
+    t0 = time.perf_counter()
     # 10 ns clock, about 1.6 clocks a vector at these rates: 40 ns a vector is ample
     await with_timeout(source.send(in_words), 40 * count + 1000, "ns")
     for _ in range(40 * design.latency + 100):
@@ -72,8 +76,12 @@ async def unit_matches_model(dut):
         await FallingEdge(clk)
     await ClockCycles(clk, 2 * design.latency)  # any extra result would show now
 
+    seconds = time.perf_counter() - t0
     dut._log.info("%s: %d vectors, %d clocks, %d output stalls", unit, count,
                   checker.clocks, sink.stalls)
+    if os.environ.get("VISAPLUS_RESULT"):  # for tb/bench.py
+        with open(os.environ["VISAPLUS_RESULT"], "w") as f:
+            json.dump({"vectors": count, "clocks": checker.clocks, "seconds": seconds}, f)
     assert not board.errors, "\n".join(board.errors)
     assert not checker.errors, "\n".join(checker.errors)
     assert board.done, f"only {board.matched} of {count} results arrived"

@@ -152,8 +152,10 @@ def run_cocotb(fi: FrameInputs, sim: str, *, build_root: Path = Path("build/sim"
     from tb.lint import waiver_args
 
     p = fi.params
+    from tb.fast_frame import _design_sources_digest
+    # by the sources too: a build of older sources is never reused
     tag = (f"{sim}-x{p.x_bits}y{p.y_bits}-t{p.texture_size}b{p.bump_size}c{p.cube_size}"
-           f"l{p.light_channels}")
+           f"l{p.light_channels}-{_design_sources_digest(p)}")
     build = (build_root / tag).resolve()
     top = VisaPlusSim(p)
     prog = frame_program(fi, top)

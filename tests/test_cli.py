@@ -16,6 +16,7 @@ the one error line.
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -105,6 +106,9 @@ HELP = {
     "hdl.synth": ("--unit", "--seeds", "--speeds", "--freq", "--jobs", "--build", "--out",
                   "--yosys", "--nextpnr", "--list"),
     "tb.formal": ("names", "--long"),
+    "tb.bench": ("--scene", "--size", "--slow-size", "--unit", "--vectors", "--only", "--out"),
+    "tb.fast_frame": ("--scene", "--size", "--threads", "--build-root", "--max-cycles",
+                      "--keep", "--no-check"),
 }
 
 
@@ -377,3 +381,47 @@ def test_formal_unwritable_out(tmp_path):
     res = run("tb.formal", "arctan.stall_rule", "--out", blocker / "f.json", cwd=tmp_path)
     check_error(res, "--out", str(blocker / "f.json"), one_line=False)
     assert "arctan.stall_rule" not in res.stdout
+
+
+# ---------------------------------------------------------------------------------------
+# tb.bench (only the model and the Amaranth unit run: no simulator is built)
+
+BAD_BENCH = {
+    "size_small": (["--size", "8"], ["--size", "8"]),
+    "slow_size_big": (["--slow-size", "5000"], ["--slow-size", "5000"]),
+    "unit": (["--unit", "fpu"], ["--unit", "'fpu'"]),
+    "vectors": (["--vectors", "0"], ["--vectors"]),
+    "only": (["--only", "frame:vcs"], ["--only", "'frame:vcs'"]),
+    "scene": (["--scene", "/nonexistent.toml"], ["--scene", "/nonexistent.toml"]),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_BENCH))
+def test_bench_bad_option(outdir, case):
+    args, names = BAD_BENCH[case]
+    res = run("tb.bench", *args, "--out", outdir / "b.json")
+    check_error(res, *names, one_line=False)
+    assert files_under(outdir) == set()
+
+
+def test_bench_unwritable_out(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    res = run("tb.bench", "--only", "frame:model", "--out", blocker / "b.json")
+    check_error(res, "--out", str(blocker), one_line=False)
+
+
+def test_bench_runs(outdir):
+    """The model's frame and the unit on Amaranth's simulator, small: the report has the
+    figures, and the unit's results were checked (run_cycle_check raises otherwise)."""
+    out = outdir / "b.json"
+    res = run("tb.bench", "--only", "frame:model", "--only", "unit:amaranth", "--size", "32",
+              "--vectors", "200", "--out", out)
+    assert res.returncode == 0, res.stderr
+    report = json.loads(out.read_text())
+    (u,) = report["unit"]["runs"]
+    assert u["run"] == "amaranth" and u["vectors"] > 200 and u["clocks"] >= u["vectors"]
+    (f,) = report["frame"]["runs"]
+    assert f["run"] == "model" and f["pixels"] == 32 * 32 and f["equals_model"]
+    assert f["pixels_per_second"] > 0
+    assert "| amaranth |" in res.stdout and "| model | 32x32 |" in res.stdout
