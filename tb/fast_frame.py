@@ -2,7 +2,7 @@
 
     python -m tb.fast_frame [--scene scenes/default.toml] [--size N] [--threads N]
                             [--build-root build/sim] [--max-cycles N] [--keep DIR]
-                            [--no-check]
+                            [--no-check] [--preload] [--readback]
 
 ``run_verilator_cpp(fi)`` exports ``VisaPlusSim`` (``hdl/visaplus.py``) as Verilog,
 builds it with ``verilator --cc --exe --build`` together with
@@ -74,9 +74,11 @@ pipeline that never drains), 4 when the output cannot be written.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import fcntl
 import hashlib
 import importlib.metadata
+import inspect
 import os
 import re
 import shutil
@@ -92,12 +94,12 @@ from pathlib import Path
 import numpy as np
 from amaranth.hdl import Fragment, Shape
 
-from hdl.visaplus import LOAD_LAYOUT, VisaPlusSim
+from hdl.visaplus import LOAD_LAYOUT, MAP_BANKS, VisaPlusSim
 from model.render import FrameInputs
 from tb.frame import STATE_PORTS, FrameProgram, frame_program
 
 __all__ = ["HarnessError", "build_harness", "compact_memory_inits", "read_output",
-           "run_verilator_cpp", "write_program"]
+           "run_program", "run_verilator_cpp", "write_program"]
 
 ROOT = Path(__file__).resolve().parent.parent
 HARNESS = ROOT / "tb" / "cpp" / "frame_harness.cpp"
@@ -157,20 +159,41 @@ def _design_sources_digest(params) -> str:
             versions.append(importlib.metadata.version(dist))
         except importlib.metadata.PackageNotFoundError:
             versions.append("-")
-    return _digest(repr(params), *versions,
+
+    # the rewrite of the exported text is part of what a cached export holds
+    return _digest(repr(params), *versions, inspect.getsource(compact_memory_inits),
                    *(f"{f.relative_to(ROOT)}\0{f.read_text()}" for f in files))
 
 
 _REG = re.compile(r"  reg \[\d+:0\] (\S+) \[(\d+):0\];\n")
 _WORD = re.compile(r"    (\S+)\[(\d+)\] = (\d+'h[0-9a-fA-F]+);\n")
+_MODULE = re.compile(r"module (\S+?)\s*\(")
+#: The memories of ``VisaPlusSim`` (module ``visaplus_sim``) the harness can fill from
+#: files at start-up and write to files at the end (``preload`` / ``readback``):
+#: every map bank, the depth buffer and the frame buffer.
+BACKDOOR_MEMORIES = (*(f"{name}_bank{b}" for name in MAP_BANKS for b in range(4)),
+                     "depth", "color")
+#: Verilog identifiers of the plusargs: +visaplus_load_<memory>=FILE, +visaplus_save_<memory>=FILE
+LOAD_PLUSARG, SAVE_PLUSARG = "visaplus_load_{}", "visaplus_save_{}"
 
 
-def compact_memory_inits(text: str) -> tuple[str, int]:
+def compact_memory_inits(text: str, backdoor=BACKDOOR_MEMORIES,
+                         top: str = "visaplus_sim") -> tuple[str, int]:
     """Rewrite every memory ``initial`` block of Amaranth's Verilog that sets all words
-    to one value as a ``for`` loop; (new text, words no longer written one by one)."""
+    to one value as a ``for`` loop; (new text, words no longer written one by one).
+
+    The memories named in ``backdoor`` (in module ``top``) also get, after their loop,
+    ``$readmemh`` from the file a plusarg ``+visaplus_load_<name>=FILE`` names, and a
+    ``final`` block with ``$writememh`` to ``+visaplus_save_<name>=FILE``: without the
+    plusargs both do nothing."""
     lines = text.splitlines(keepends=True)
     out, k, saved, loops = [], 0, 0, 0
+    module = None
+    backdoor = set(backdoor)
     while k < len(lines):
+        mod = _MODULE.match(lines[k])
+        if mod is not None:
+            module = mod.group(1)
         m = _REG.fullmatch(lines[k])
         if m is None or k + 1 >= len(lines) or lines[k + 1] != "  initial begin\n":
             out.append(lines[k])
@@ -191,9 +214,23 @@ def compact_memory_inits(text: str) -> tuple[str, int]:
             k += 1
             continue
         var = f"visaplus_init_{loops}"
-        out += [lines[k], f"  integer {var};\n", "  initial begin\n",
+        door = module == top and name in backdoor
+        out += [lines[k], f"  integer {var};\n"]
+        if door:
+            out += [f"  reg [8*4096-1:0] visaplus_file_{loops};\n"]
+        out += ["  initial begin\n",
                 f"    for ({var} = 0; {var} < {depth}; {var} = {var} + 1)\n",
-                f"      {name}[{var}] = {values.pop()};\n", "  end\n"]
+                f"      {name}[{var}] = {values.pop()};\n"]
+        if door:
+            out += [f'    if ($value$plusargs("{LOAD_PLUSARG.format(name)}=%s", '
+                    f"visaplus_file_{loops}))\n",
+                    f"      $readmemh(visaplus_file_{loops}, {name});\n"]
+        out.append("  end\n")
+        if door:
+            out += ["  final begin\n",
+                    f'    if ($value$plusargs("{SAVE_PLUSARG.format(name)}=%s", '
+                    f"visaplus_file_{loops}))\n",
+                    f"      $writememh(visaplus_file_{loops}, {name});\n", "  end\n"]
         saved += depth
         loops += 1
         k = end + 1
@@ -411,11 +448,12 @@ def read_output(path: Path) -> dict:
 
 
 def run_binary(binary: Path, program: Path, output: Path, *, max_cycles: int | None = None,
-               progress_every: int = 1 << 20, log=print) -> float:
+               progress_every: int = 1 << 20, extra_args=(), log=print) -> float:
     """Run the harness; its progress lines go to ``log``. Returns the CPU seconds it
     used (user + system: on a shared machine a steadier figure than the wall clock).
-    Raises HarnessError."""
-    cmd = [str(binary), str(program), str(output), "--progress", str(progress_every)]
+    ``extra_args``: further arguments (``--no-scanout``, plusargs). Raises HarnessError."""
+    cmd = [str(binary), str(program), str(output), "--progress", str(progress_every),
+           *map(str, extra_args)]
     if max_cycles is not None:
         cmd += ["--max-cycles", str(max_cycles)]
     last = ""
@@ -439,35 +477,96 @@ def default_max_cycles(prog: FrameProgram) -> int:
     return len(prog.loads) + 1024 * len(prog.records) + 260 * prog.pixels + (1 << 20)
 
 
+def _write_hex(path: Path, words) -> None:
+    path.write_text("".join(f"{int(w):x}\n" for w in words))
+
+
+def _read_hex(path: Path, count: int) -> np.ndarray:
+    """A ``$writememh`` file: one hex word a line (``//`` comments and ``@`` addresses,
+    which Verilator does not write, are refused rather than misread)."""
+    text = path.read_text().split()
+    if any(t.startswith(("//", "@")) for t in text):
+        raise ValueError(f"{path}: unexpected $writememh layout")
+    words = np.array([int(t, 16) for t in text], dtype=np.int64)
+    if words.size != count:
+        raise ValueError(f"{path}: {words.size} words, expected {count}")
+    return words
+
+
+def run_program(binary: Path, top: VisaPlusSim, fi: FrameInputs, prog: FrameProgram,
+                work_dir: Path, *, preload: bool = False, readback: bool = False,
+                max_cycles: int | None = None, progress_every: int = 1 << 20,
+                log=print) -> dict:
+    """One frame on a built harness (``build_harness``), files in ``work_dir``.
+
+    ``preload``: the maps go into their memories from files at start-up ($readmemh)
+    instead of through the load port, one word a clock (426k clocks for the default
+    maps). ``readback``: the depth and frame buffers are written to files at the end
+    ($writememh) and the frame is made from them as the scan-out makes it (a pixel
+    whose depth is still the clear value gets the background) instead of scanning
+    every word out through the pixels port, one a clock. Both leave the render phase
+    (records in, drain) exactly as it is; the ports they skip are exercised by the
+    default runs (and by tests/test_fast_frame.py, which checks that all four
+    combinations give the same frame and render clocks)."""
+    d = Path(work_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    program, output = d / "frame.prog", d / "frame.out"
+    extra = []
+    t0 = time.perf_counter()
+    if preload:
+        from tb.frame import map_banks
+        for name, banks in map_banks(fi).items():
+            for b, contents in enumerate(banks):
+                f = d / f"{name}_bank{b}.hex"
+                _write_hex(f, contents)
+                extra.append(f"+{LOAD_PLUSARG.format(f'{name}_bank{b}')}={f}")
+        prog = dataclasses.replace(prog, loads=np.zeros((0, 3), np.int64))
+    if readback:
+        extra.append("--no-scanout")
+        for mem in ("depth", "color"):
+            f = d / f"{mem}.hex"
+            f.unlink(missing_ok=True)
+            extra.append(f"+{SAVE_PLUSARG.format(mem)}={f}")
+    write_program(prog, top, program)
+    t_write = time.perf_counter() - t0
+    output.unlink(missing_ok=True)
+    t1 = time.perf_counter()
+    cpu = run_binary(binary, program, output, progress_every=progress_every, log=log,
+                     extra_args=extra, max_cycles=default_max_cycles(prog)
+                     if max_cycles is None else max_cycles)
+    wall = time.perf_counter() - t1
+    res = read_output(output)
+    if readback:
+        from model.formats import DEPTH
+        depth = _read_hex(d / "depth.hex", prog.pixels)
+        color = _read_hex(d / "color.hex", prog.pixels)
+        res["words"] = np.where(depth == DEPTH.max_code, prog.background, color).tolist()
+    elif len(res["words"]) != prog.pixels:
+        raise HarnessError(0, f"{len(res['words'])} words scanned out, expected {prog.pixels}")
+    res.update(seconds=res["seconds_load"] + res["seconds_render"] + res["seconds_dump"],
+               seconds_wall=wall, seconds_cpu=cpu, seconds_write_program=t_write,
+               total_clocks=res["reset_clocks"] + res["load_clocks"] + res["render_clocks"]
+               + res["dump_clocks"], binary=str(binary), preload=preload, readback=readback)
+    return res
+
+
 def run_verilator_cpp(fi: FrameInputs, *, build_root: Path = Path("build/sim"), threads: int = 1,
                       max_cycles: int | None = None, progress_every: int = 1 << 20,
-                      work_dir: Path | None = None, log=print) -> dict:
+                      work_dir: Path | None = None, preload: bool = False,
+                      readback: bool = False, log=print) -> dict:
     """Render ``fi`` on the exported ``VisaPlusSim`` with the C++ harness: frame-buffer
     words, clock counts, fragment counters and timings (keys: module docstring). The
     program and output files go to ``work_dir`` and stay there (``frame.prog``,
-    ``frame.out``), or to a temporary directory."""
+    ``frame.out``), or to a temporary directory. ``preload``, ``readback``: see
+    ``run_program``."""
     top = VisaPlusSim(fi.params)
     prog = frame_program(fi, top)
     binary, build_seconds = build_harness(top, build_root=build_root, threads=threads, log=log)
     with tempfile.TemporaryDirectory(prefix="visaplus-frame-") as tmp:
-        d = Path(work_dir or tmp)
-        d.mkdir(parents=True, exist_ok=True)
-        program, output = d / "frame.prog", d / "frame.out"
-        t0 = time.perf_counter()
-        write_program(prog, top, program)
-        t_write = time.perf_counter() - t0
-        output.unlink(missing_ok=True)
-        t1 = time.perf_counter()
-        cpu = run_binary(binary, program, output, progress_every=progress_every, log=log,
-                         max_cycles=default_max_cycles(prog) if max_cycles is None
-                         else max_cycles)
-        wall = time.perf_counter() - t1
-        res = read_output(output)
-    res.update(seconds=res["seconds_load"] + res["seconds_render"] + res["seconds_dump"],
-               seconds_wall=wall, seconds_cpu=cpu, seconds_write_program=t_write,
-               build_seconds=build_seconds,
-               total_clocks=res["reset_clocks"] + res["load_clocks"] + res["render_clocks"]
-               + res["dump_clocks"], binary=str(binary))
+        res = run_program(binary, top, fi, prog, Path(work_dir or tmp), preload=preload,
+                          readback=readback, max_cycles=max_cycles,
+                          progress_every=progress_every, log=log)
+    res["build_seconds"] = build_seconds
     return res
 
 
@@ -485,6 +584,12 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", type=Path, metavar="DIR",
                     help="write the program and output files to DIR and keep them")
     ap.add_argument("--no-check", action="store_true", help="skip the model comparison")
+    ap.add_argument("--preload", action="store_true",
+                    help="fill the map memories from files at start-up, not through the "
+                         "load port")
+    ap.add_argument("--readback", action="store_true",
+                    help="read the frame from the buffers' memories at the end, not through "
+                         "the scan-out port")
     args = ap.parse_args(argv)
     from model.maps import SceneError
     from model.render import color_image, frame_inputs, render_model
@@ -501,6 +606,7 @@ def main(argv=None) -> int:
     try:
         res = run_verilator_cpp(fi, build_root=args.build_root, threads=args.threads,
                                 max_cycles=args.max_cycles, work_dir=args.keep,
+                                preload=args.preload, readback=args.readback,
                                 log=lambda s: print(s, flush=True))
     except HarnessError as e:
         print(f"error: {e.message}", file=sys.stderr)

@@ -255,10 +255,13 @@ def model_frame(fi: FrameInputs, fields, *, chunk: int = 1 << 17, shade=shade_fr
 class _CppHarness:
     """tb/fast_frame.py's C++ harness, built (and the design elaborated) once per session
     and run once per frame: ``run_verilator_cpp`` elaborates the whole design on every
-    call, about a minute at a 1024x1024 frame buffer."""
+    call, about a minute at a 1024x1024 frame buffer. The maps are preloaded into their
+    memories and the frame is read back from the buffers' memories (``run_program``
+    ``preload``, ``readback``): the render phase is the hardware's as always, but the
+    426k clocks of map loads and the million of scan-out a frame are skipped (the test
+    suite checks that both give the frame the ports give)."""
 
-    NEEDS = ("build_harness", "write_program", "run_binary", "read_output",
-             "default_max_cycles")
+    NEEDS = ("build_harness", "run_program")
 
     def __init__(self, ff, params, *, build_root: Path, log):
         from hdl.visaplus import VisaPlusSim
@@ -273,12 +276,8 @@ class _CppHarness:
         from tb.frame import frame_program
         prog = frame_program(fi, self.top)
         with tempfile.TemporaryDirectory(prefix="visaplus-figures-") as tmp:
-            program, output = Path(tmp) / "frame.prog", Path(tmp) / "frame.out"
-            self.ff.write_program(prog, self.top, program)
-            self.ff.run_binary(self.binary, program, output, log=log,
-                               max_cycles=self.ff.default_max_cycles(prog))
-            res = dict(self.ff.read_output(output))
-        res["seconds"] = res["seconds_load"] + res["seconds_render"] + res["seconds_dump"]
+            res = self.ff.run_program(self.binary, self.top, fi, prog, Path(tmp),
+                                      preload=True, readback=True, log=log)
         res["build_seconds"] = self.build_seconds
         return res
 
@@ -407,6 +406,19 @@ class Session:
         self.records: list[dict] = []
         self.cache: dict = {}
         self.harness: dict = {}
+        self._executor = None
+
+    def _pool(self):
+        """One worker thread for the hardware runs (made on first use)."""
+        if self._executor is None:
+            from concurrent.futures import ThreadPoolExecutor
+            self._executor = ThreadPoolExecutor(1, thread_name_prefix="visaplus-hardware")
+        return self._executor
+
+    def close(self) -> None:
+        if self._executor is not None:
+            self._executor.shutdown()
+            self._executor = None
 
     def size(self, pixels: int) -> int:
         return max(16, round(pixels * self.scale))
@@ -423,6 +435,17 @@ class Session:
         a frame measured in the model only, whose image is not shown)."""
         t0 = time.perf_counter()
         fi = frame_inputs(scene, self.params)
+        run_hw = shade is None and hardware and self.backend != "model"
+        if run_hw:
+            # The simulator runs in its own process (the C++ harness) or thread while the
+            # model and the float64 reference work here: on 2 cores a frame costs the
+            # longer of the two instead of their sum. Its result is awaited below.
+            def hardware_frame():
+                t1 = time.perf_counter()
+                res = _hardware_frame(fi, self.backend, build_root=self.build_root,
+                                      runner=self.runner, log=self.log, cache=self.harness)
+                return res, time.perf_counter() - t1
+            hw = self._pool().submit(hardware_frame)
         model_img, buf, frags, passed = model_frame(fi, fields, shade=shade or
                                                     shade_fragments)
         t_model = time.perf_counter() - t0
@@ -432,10 +455,13 @@ class Session:
                "image_from": "model"}
         image = model_img
         msg = f"  {name}: {frags} fragments, model {t_model:.1f} s"
-        if shade is None and hardware and self.backend != "model":
-            t1 = time.perf_counter()
-            res = _hardware_frame(fi, self.backend, build_root=self.build_root,
-                                  runner=self.runner, log=self.log, cache=self.harness)
+        ref8 = None
+        if reference:
+            t2 = time.perf_counter()
+            ref8 = ref.to_uint8(ref.render_reference(scene, subpixel_bits=SUBPIXEL.frac)[0])
+            t_ref = time.perf_counter() - t2
+        if run_hw:
+            res, t_hw = hw.result()
             image = color_image(fi, res["words"])
             differ = int((image != model_img).any(axis=2).sum())
             equal = differ == 0 and int(res["fragments"]) == frags
@@ -443,7 +469,7 @@ class Session:
                         "clocks_per_fragment": round(res["render_clocks"] / max(frags, 1),
                                                      3),
                         "hardware_fragments": int(res["fragments"]),
-                        "hardware_seconds": round(time.perf_counter() - t1, 2),
+                        "hardware_seconds": round(t_hw, 2),
                         "equals_model": bool(equal), "pixels_differing_from_model": differ})
             msg += (f", {res['runner']} {rec['hardware_seconds']:.1f} s, "
                     f"{res['render_clocks']} clocks, "
@@ -453,13 +479,10 @@ class Session:
             rec["image_from"] = "model (ablation: no hardware)"
         elif not hardware:
             rec["image_from"] = "model (measurement only)"
-        ref8 = None
         if reference:
-            t2 = time.perf_counter()
-            ref8 = ref.to_uint8(ref.render_reference(scene, subpixel_bits=SUBPIXEL.frac)[0])
             err = ref.image_error(image, ref8)
             rec["against_float64"] = err
-            msg += (f"; float64 {time.perf_counter() - t2:.1f} s: max {err['max_abs']}, "
+            msg += (f"; float64 {t_ref:.1f} s: max {err['max_abs']}, "
                     f"{err['pixels_over_4']} pixels over 4")
         self.log(msg)
         self.records.append(rec)
@@ -1656,11 +1679,14 @@ def run(names, *, backend: str = "model", scale: float = 1.0,
     t0 = time.perf_counter()
     S = Session(backend, scale, out_dir=out_dir, build_root=build_root, runner=runner, log=log)
     sections = []
-    for name in FIGURES:
-        if name in names:
-            t = time.perf_counter()
-            sections.append(FIGURE_FUNCTIONS[name](S))
-            log(f"[{name}] done in {time.perf_counter() - t:.1f} s")
+    try:
+        for name in FIGURES:
+            if name in names:
+                t = time.perf_counter()
+                sections.append(FIGURE_FUNCTIONS[name](S))
+                log(f"[{name}] done in {time.perf_counter() - t:.1f} s")
+    finally:
+        S.close()
     out = write_report(S, sections, report, time.perf_counter() - t0)
     images = sum(len(s.images) for s in sections)
     log(f"wrote {report}, {report.with_suffix('.md')} and {images} images in {out_dir} "

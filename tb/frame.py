@@ -23,7 +23,7 @@ from model.cube_sampler import cube_banks
 from model.lighting import state_records
 from model.render import FrameInputs
 from model.texture_sampler import texture_banks
-from tb.payload import pack
+from tb.payload import pack_all
 
 __all__ = ["FrameProgram", "frame_program", "run_amaranth", "run_cocotb"]
 
@@ -64,7 +64,7 @@ def frame_program(fi: FrameInputs, top: VisaPlusSim) -> FrameProgram:
     st = fi.states
     records = fi.setup.records
     n = len(next(iter(records.values()))) if records else 0
-    words = [pack(core.rasterizer.input_layout, records, k) for k in range(n)]
+    words = pack_all(core.rasterizer.input_layout, records) if n else []
     light = state_records(st["lighting"])
     values = {
         "rasterizer_state": st["rasterizer"],

@@ -12,7 +12,7 @@ import numpy as np
 from amaranth.hdl import Shape
 from amaranth.lib import data
 
-__all__ = ["fields_of", "pack", "take", "unpack"]
+__all__ = ["fields_of", "pack", "pack_all", "take", "unpack"]
 
 
 def fields_of(layout: data.StructLayout, prefix: str = "", base: int = 0
@@ -44,6 +44,36 @@ def pack(layout: data.StructLayout, values: dict, index: int) -> int:
                              f"({'signed' if signed else 'unsigned'})")
         word |= (v & ((1 << width) - 1)) << offset
     return word
+
+
+def pack_all(layout: data.StructLayout, values: dict) -> list[int]:
+    """``[pack(layout, values, k) for k in range(n)]``, field by field over whole arrays
+    (a frame's thousands of setup records: ``pack`` per record took seconds)."""
+    fields = fields_of(layout)
+    if not fields:
+        return []
+    n = len(values[fields[0][0]])
+    words = [0] * n
+    for name, offset, width, signed in fields:
+        lo, hi = (-(1 << (width - 1)), (1 << (width - 1)) - 1) if signed else (0, (1 << width) - 1)
+        if width < 63:
+            v = np.asarray(values[name], dtype=np.int64)
+            bad = np.flatnonzero((v < lo) | (v > hi))
+            items = (v & ((1 << width) - 1)).tolist()
+        else:  # wider than int64: Python ints
+            v = [int(x) for x in values[name]]
+            bad = [k for k, x in enumerate(v) if not lo <= x <= hi]
+            items = [x & ((1 << width) - 1) for x in v]
+        if len(v) != n:
+            raise ValueError(f"field {name!r} has {len(v)} values, {fields[0][0]!r} has {n}")
+        if len(bad):
+            k = int(bad[0])
+            raise ValueError(f"field {name!r} value {int(v[k])} (element {k}) does not fit "
+                             f"{width} bits ({'signed' if signed else 'unsigned'})")
+        for k, x in enumerate(items):
+            if x:
+                words[k] |= x << offset
+    return words
 
 
 def unpack(layout: data.StructLayout, word: int) -> dict[str, int]:

@@ -53,6 +53,23 @@ def test_frames(harness, build_root):
         assert res["dump_clocks"] >= 1 << (SMALL.x_bits + SMALL.y_bits)
 
 
+@pytest.mark.parametrize("preload, readback", [(True, False), (False, True), (True, True)])
+def test_preload_and_readback(harness, build_root, preload, readback):
+    """Maps filled from files and the frame read from the buffers' memories give the
+    frame and the render clocks of the ports (loader, scan-out), which they skip."""
+    name, modes = CASES["default"]
+    fi = frame_inputs(small_scene(name, **modes), SMALL)
+    ports = run_verilator_cpp(fi, build_root=build_root, log=lambda s: None)
+    fast = run_verilator_cpp(fi, build_root=build_root, preload=preload, readback=readback,
+                             log=lambda s: None)
+    assert fast["binary"] == ports["binary"] == str(harness[0])
+    check_frame(fi, fast)
+    assert fast["words"] == ports["words"]
+    assert fast["render_clocks"] == ports["render_clocks"]
+    assert (fast["load_clocks"] == 0) == preload and ports["load_clocks"] > 0
+    assert (fast["dump_clocks"] == 0) == readback
+
+
 def test_clocks_equal_amaranth_simulator(harness, build_root):
     """The same handshakes as the other benches: the record-to-idle clock count equals
     the Amaranth simulator's (which counts as the cocotb bench does)."""

@@ -1,6 +1,12 @@
 // One frame through the Verilated VisaPlusSim (hdl/visaplus.py), no Python per clock.
 //
-//     visaplus_frame PROGRAM OUTPUT [--max-cycles N] [--progress N]
+//     visaplus_frame PROGRAM OUTPUT [--max-cycles N] [--progress N] [--no-scanout]
+//                    [+visaplus_load_<memory>=FILE ...] [+visaplus_save_<memory>=FILE ...]
+//
+// The plusargs go to the Verilated model: the exported Verilog reads a memory from
+// FILE ($readmemh) at start-up and writes one to FILE ($writememh) at the end
+// (tb/fast_frame.py compact_memory_inits). --no-scanout skips the scan-out (the frame
+// is then read from the saved memories; OUTPUT holds no words).
 //
 // Reads the frame program (format: tb/fast_frame.py), drives the model with the
 // protocol of tb/cocotb_frame.py (reset, map loads, setup records, drain until busy
@@ -205,9 +211,10 @@ struct Bench {
     uint64_t item = 0, items = 0;
     double t_start = now();
 
-    Bench(uint64_t max_cycles_, uint64_t progress_)
+    Bench(uint64_t max_cycles_, uint64_t progress_, int argc, char** argv)
         : ctx(new VerilatedContext), max_cycles(max_cycles_), progress(progress_),
           next_report(progress_ ? progress_ : UINT64_MAX) {
+        ctx->commandArgs(argc, argv);  // the plusargs, before the model exists
         top.reset(new Vvisaplus_frame_top{ctx.get(), "top"});
     }
     // Inputs as set; clk low; combinational outputs valid after this.
@@ -244,14 +251,18 @@ uint64_t parse_count(const char* opt, const char* s) {
 int main(int argc, char** argv) {
     std::vector<std::string> pos;
     uint64_t max_cycles = 1000000000ull, progress = 1ull << 20;
+    bool scanout = true;
     for (int k = 1; k < argc; ++k) {
         std::string a = argv[k];
-        if ((a == "--max-cycles" || a == "--progress") && k + 1 < argc) {
+        if (a.size() > 1 && a[0] == '+') continue;  // plusargs: the model's (commandArgs)
+        if (a == "--no-scanout") {
+            scanout = false;
+        } else if ((a == "--max-cycles" || a == "--progress") && k + 1 < argc) {
             uint64_t v = parse_count(argv[k], argv[k + 1]);
             (a == "--max-cycles" ? max_cycles : progress) = v;
             ++k;
         } else if (a == "-h" || a == "--help") {
-            std::printf("usage: %s PROGRAM OUTPUT [--max-cycles N] [--progress N]\n", argv[0]);
+            std::printf("usage: %s PROGRAM OUTPUT [--max-cycles N] [--progress N] [--no-scanout] [+plusarg ...]\n", argv[0]);
             return 0;
         } else if (a.size() > 1 && a[0] == '-') {
             fail(2, "unknown option " + a + " (usage: PROGRAM OUTPUT [--max-cycles N] [--progress N])");
@@ -262,7 +273,7 @@ int main(int argc, char** argv) {
     if (pos.size() != 2) fail(2, "usage: visaplus_frame PROGRAM OUTPUT [--max-cycles N] [--progress N]");
     Program prog = read_program(pos[0]);
 
-    Bench b(max_cycles, progress);
+    Bench b(max_cycles, progress, argc, argv);
     Vvisaplus_frame_top& t = *b.top;
     // reset: the state goes into the wrapper's configuration register (tb/fast_frame.py
     // wrapper_verilog) one word a clock while rst is high, then three more clocks of
@@ -335,15 +346,17 @@ int main(int argc, char** argv) {
     double t2 = now();
     b.phase = "scan-out";
     b.items = prog.pixels;
-    b.rise();
-    t.dump = 1;
-    b.settle();
-    b.rise();
-    t.dump = 0;
-    t.pixels___05Fready = 1;
     std::vector<uint32_t> words;
-    words.reserve(prog.pixels);
-    while (words.size() < prog.pixels) {
+    if (scanout) {
+        b.rise();
+        t.dump = 1;
+        b.settle();
+        b.rise();
+        t.dump = 0;
+        t.pixels___05Fready = 1;
+        words.reserve(prog.pixels);
+    }
+    while (scanout && words.size() < prog.pixels) {
         b.settle();
         if (t.pixels___05Fvalid) words.push_back(t.pixels___05Fpayload);
         b.item = words.size();
