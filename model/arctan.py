@@ -58,7 +58,7 @@ code, see :func:`texel_solid_angle_spread`).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -174,17 +174,31 @@ def arctan_table(p: ArctanParams) -> tuple[np.ndarray, np.ndarray]:
 def arctan_model(p: ArctanParams, inputs: dict) -> dict:
     """Bit-exact outputs {"y", "clamped"} for inputs {"a"} (integer arrays)."""
     a = p.input_format.check_codes(np.asarray(inputs["a"], dtype=np.int64), "a")
-    neg = a < 0
-    mag = np.abs(a)
-    clamped = mag > p.one
-    u = np.minimum(mag, p.one)
+    clamped = np.abs(a) > p.one
+    return {"y": arctan_unchecked(p, a), "clamped": clamped.astype(np.int64)}
+
+
+def arctan_unchecked(p: ArctanParams, a: np.ndarray) -> np.ndarray:
+    """The y output of arctan_model for an int64 array a already known to be in range."""
+    u = np.abs(a)
+    np.minimum(u, p.one, out=u)
     idx = u >> p.t_bits
     t = u & ((1 << p.t_bits) - 1)
     c0, d = p.table
-    s = (c0[idx] << p.t_bits) + d[idx] * t
+    s = c0[idx] << p.t_bits
+    s += d[idx] * t
     r = round_shift(s, p.round_bits)  # s >= 0: half up, i.e. ties away from zero
-    y = np.where(neg, -r, r)
-    return {"y": y.astype(np.int64), "clamped": clamped.astype(np.int64)}
+    return np.where(a < 0, -r, r)
+
+
+@lru_cache(maxsize=16)
+def arctan_lookup(p: ArctanParams) -> np.ndarray:
+    """y of every input code (read-only), indexed by a - min_code: the model itself,
+    tabulated, so ``arctan_lookup(p)[a - min_code]`` is ``arctan_unchecked(p, a)``."""
+    fmt = p.input_format
+    t = arctan_unchecked(p, np.arange(fmt.min_code, fmt.max_code + 1, dtype=np.int64))
+    t.setflags(write=False)
+    return t
 
 
 def arctan_reference(p: ArctanParams, inputs: dict) -> np.ndarray:

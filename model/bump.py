@@ -81,7 +81,6 @@ from model.formats import (
     Fixed,
     check_width,
     round_shift,
-    saturate,
 )
 from model.texture_sampler import (
     ALL_BILINEAR,
@@ -252,21 +251,66 @@ def _check_inputs(p: BumpParams, inputs: dict):
 def bump_model(p: BumpParams, inputs: dict, state: dict, bump_map) -> dict:
     """Bit-exact {"nx", "ny", "nz", "bump_clamped"} (see the module docstring)."""
     s, t, n, a, mat = _check_inputs(p, inputs)
+    prep = bump_prepare(p, state, bump_map)
+    return _bump(p, s, t, n, a, mat, prep)
+
+
+def bump_prepare(p: BumpParams, state: dict, bump_map) -> dict:
+    """The per-frame part of the model: state and map validated, each component of the
+    map as one flat int64 array indexed by (j << nx) | i."""
     enable, bilinear = check_state(state)
     bm = check_bump_map(p, bump_map)
+    return {"enable": enable, "bilinear": bilinear,
+            "channels": [np.ascontiguousarray(bm[..., c]).reshape(-1) for c in (0, 1)]}
+
+
+def bump_unchecked(p: BumpParams, inputs: dict, prep: dict) -> dict:
+    """bump_model of int64 inputs already known to be in range, with the frame's
+    :func:`bump_prepare`; the map is only read where the material enables it (the
+    others keep N, unflagged)."""
+    mat = inputs["material"]
+    on = prep["enable"][mat] == 1
+    count = int(np.count_nonzero(on))
+    fields = ("s", "t", *NORMAL_FIELDS, *MATRIX_FIELDS)
+    if count == on.size:
+        v = [inputs[k] for k in fields]
+        return _bump(p, v[0], v[1], v[2:5], dict(zip(MATRIX_FIELDS, v[5:], strict=True)),
+                     mat, prep)
+    if not count:
+        out = {name: inputs[name] for name in NORMAL_FIELDS}
+        out["bump_clamped"] = np.zeros(on.shape, dtype=np.int64)
+        return out
+    out = {name: inputs[name].copy() for name in NORMAL_FIELDS}
+    out["bump_clamped"] = np.zeros(on.shape, dtype=np.int64)
+    sel = np.flatnonzero(on)
+    v = [inputs[k][sel] for k in fields]
+    sub = _bump(p, v[0], v[1], v[2:5], dict(zip(MATRIX_FIELDS, v[5:], strict=True)),
+                mat[sel], prep)
+    for name in out:
+        out[name][sel] = sub[name]
+    return out
+
+
+def _bump(p: BumpParams, s, t, n, a, mat, prep: dict) -> dict:
+    enable, bilinear = prep["enable"], prep["bilinear"]
     i0, j0, fx, fy = footprint(p, s, t, bilinear[mat])
     i1 = (i0 + 1) & (p.map_width - 1)
     j1 = (j0 + 1) & (p.map_height - 1)
-    d = [bilinear_sum(bm[j0, i0, c], bm[j0, i1, c], bm[j1, i0, c], bm[j1, i1, c],
-                      fx, fy, p.weight_bits) for c in (0, 1)]
+    # flat addresses (j, i) of the four corners
+    row0, row1 = j0 << p.nx, j1 << p.nx
+    corners = (row0 | i0, row0 | i1, row1 | i0, row1 | i1)
+    d = [bilinear_sum(*(ch.take(c) for c in corners), fx, fy, p.weight_bits)
+         for ch in prep["channels"]]
     on = enable[mat] == 1
     out = {}
     clamped = np.zeros(s.shape, dtype=bool)
+    fmt = p.vector_format
     for r, name in enumerate(NORMAL_FIELDS):
         total = ((n[r] << p.round_bits) + a[f"a{r}0"] * d[0] + a[f"a{r}1"] * d[1])
-        code, over = saturate(round_shift(total, p.round_bits), p.vector_format)
-        out[name] = np.where(on, code, n[r])
-        clamped |= on & over
+        code = round_shift(total, p.round_bits)
+        sat = np.minimum(np.maximum(code, fmt.min_code), fmt.max_code)  # np.clip
+        out[name] = np.where(on, sat, n[r])
+        clamped |= on & (sat != code)  # saturate's flag: the clip changed the code
     out["bump_clamped"] = clamped.astype(np.int64)
     return out
 

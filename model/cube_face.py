@@ -91,7 +91,7 @@ from model.formats import (
     check_width,
     round_shift,
 )
-from model.reciprocal import ReciprocalParams, reciprocal_model
+from model.reciprocal import ReciprocalParams, reciprocal_model, reciprocal_unchecked
 
 __all__ = [
     "AXES",
@@ -202,28 +202,41 @@ class CubeFaceParams:
         return tuple(np.array(col, dtype=np.int64) for col in zip(*FACE_TABLE, strict=True))
 
 
+#: Per major axis (x, y, z): the s and t axes of its two faces (FACE_TABLE: they do
+#: not depend on the major component's sign), and per face code the table's signs.
+_MINOR_AXES = tuple((FACE_TABLE[2 * m][1], FACE_TABLE[2 * m][3]) for m in range(3))
+assert all(FACE_TABLE[2 * m][1::2] == FACE_TABLE[2 * m + 1][1::2] for m in range(3))
+_S_NEG = np.array([row[2] for row in FACE_TABLE])
+_T_NEG = np.array([row[4] for row in FACE_TABLE])
+
+
 def select_face(p: CubeFaceParams, inputs: dict) -> dict:
     """Stage 1: face, |ma|, the minor magnitudes and the output signs (integer arrays)."""
     v = [p.input_format.check_codes(np.asarray(inputs[a], dtype=np.int64), a) for a in AXES]
-    mag = [np.abs(c) for c in v]
-    ax, ay, az = mag
+    return _select_face(v)
+
+
+def _select_face(v: list[np.ndarray]) -> dict:
+    """select_face of checked components: each output is picked by the two comparison
+    results (z wins, else y wins, else x) from the component of the winning axis."""
+    ax, ay, az = (np.abs(c) for c in v)
     z_wins = (az >= ay) & (az >= ax)
-    y_wins = ~z_wins & (ay >= ax)
-    major = np.where(z_wins, 2, np.where(y_wins, 1, 0))
-    vs = np.stack(v)
-    ms = np.stack(mag)
-    idx = np.arange(major.size)
-    major_v = vs[major, idx]
-    face = 2 * major + (major_v < 0)
-    _, s_axis, s_neg, t_axis, t_neg = p.table_arrays
-    sa, ta = s_axis[face], t_axis[face]
+    y_wins = (ay >= ax) & ~z_wins
+
+    def pick(cz, cy, cx):
+        return np.where(z_wins, cz, np.where(y_wins, cy, cx))
+
+    neg = pick(v[2], v[1], v[0]) < 0
+    face = pick(4, 2, 0) + neg
+    (sx, tx), (sy, ty), (sz, tz) = _MINOR_AXES
+    sv, tv = pick(v[sz], v[sy], v[sx]), pick(v[tz], v[ty], v[tx])
     return {
         "face": face,
-        "ma": ms[major, idx],
-        "ms": ms[sa, idx],
-        "mt": ms[ta, idx],
-        "s_neg": (vs[sa, idx] < 0) ^ (s_neg[face] == 1),
-        "t_neg": (vs[ta, idx] < 0) ^ (t_neg[face] == 1),
+        "ma": pick(az, ay, ax),
+        "ms": np.abs(sv),
+        "mt": np.abs(tv),
+        "s_neg": (sv < 0) ^ _S_NEG[face],
+        "t_neg": (tv < 0) ^ _T_NEG[face],
     }
 
 
@@ -235,14 +248,30 @@ def scale_coordinate(p: CubeFaceParams, minor, mant, shift, neg) -> np.ndarray:
     return np.where(neg, -mag, mag)
 
 
+def _scale_coordinate(p: CubeFaceParams, minor, mant, k, half, neg) -> np.ndarray:
+    # |minor| * mant >= 0 and k >= 1, so round_shift is the half-up (x + 2**(k-1)) >> k
+    mag = minor * mant
+    mag += half
+    mag >>= k
+    np.minimum(mag, 1 << p.coord_frac, out=mag)
+    return np.where(neg, -mag, mag)
+
+
 def cube_face_model(p: CubeFaceParams, inputs: dict) -> dict:
     """Bit-exact outputs {"face", "s", "t", "zero"} for inputs {"vx", "vy", "vz"}."""
-    sel = select_face(p, inputs)
-    rec = reciprocal_model(p.recip, {"q": sel["ma"]})
-    s = scale_coordinate(p, sel["ms"], rec["mant"], rec["shift"], sel["s_neg"])
-    t = scale_coordinate(p, sel["mt"], rec["mant"], rec["shift"], sel["t_neg"])
-    return {"face": sel["face"].astype(np.int64), "s": s.astype(np.int64),
-            "t": t.astype(np.int64), "zero": rec["zero"].astype(np.int64)}
+    v = [p.input_format.check_codes(np.asarray(inputs[a], dtype=np.int64), a) for a in AXES]
+    return cube_face_unchecked(p, v)
+
+
+def cube_face_unchecked(p: CubeFaceParams, v: list[np.ndarray]) -> dict:
+    """cube_face_model of int64 components (vx, vy, vz) already known to be in range."""
+    sel = _select_face(v)
+    rec = reciprocal_unchecked(p.recip, sel["ma"])
+    k = rec["shift"] + (p.recip_frac - p.coord_frac)
+    half = (1 << k) >> 1
+    s = _scale_coordinate(p, sel["ms"], rec["mant"], k, half, sel["s_neg"])
+    t = _scale_coordinate(p, sel["mt"], rec["mant"], k, half, sel["t_neg"])
+    return {"face": sel["face"], "s": s, "t": t, "zero": rec["zero"]}
 
 
 def cube_face_reference(p: CubeFaceParams, inputs: dict) -> dict:

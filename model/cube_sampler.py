@@ -72,17 +72,25 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from model.arctan import ArctanParams, arctan_model
+from model.arctan import ArctanParams, arctan_lookup, arctan_model
 from model.cube_face import (
     AXES,
     FACE_TABLE,
     CubeFaceParams,
     cube_face_model,
     cube_face_reference,
+    cube_face_unchecked,
 )
 from model.cube_face import edge_inputs as cube_face_edges
 from model.cube_face import random_inputs as cube_face_random
-from model.formats import FACE_COORD, RAY_MANT, TEXEL_CHANNEL, Fixed, check_width, round_shift
+from model.formats import (
+    FACE_COORD,
+    RAY_MANT,
+    TEXEL_CHANNEL,
+    Fixed,
+    check_width,
+    round_half_up,
+)
 from model.texture_sampler import (
     ALL_BILINEAR,
     ALL_NEAREST,
@@ -239,7 +247,7 @@ def cube_axis(p: CubeSamplerParams, a, bilinear):
     """(i0, f) of one face axis from the corrected coordinate code a' (S1.C)."""
     C, F, W = p.coord_frac, p.coord_bits, p.weight_bits
     a = np.asarray(a, dtype=np.int64)
-    x = np.clip(a + (1 << C) - (1 << (F - 1)), 0, (p.face_size - 1) << F)
+    x = np.minimum(np.maximum(a + ((1 << C) - (1 << (F - 1))), 0), (p.face_size - 1) << F)
     r = F - W
     if r:
         x = (x + (1 << (r - 1))) >> r
@@ -261,23 +269,63 @@ def face_coordinates(p: CubeSamplerParams, inputs: dict) -> dict:
 def cube_sampler_model(p: CubeSamplerParams, inputs: dict, state: dict, cube_faces) -> dict:
     """Bit-exact colour (the role's three output fields) of each direction."""
     mat = check_material(inputs["material"])
+    prep = cube_sampler_prepare(p, state, cube_faces)
+    vec = [p.input_format.check_codes(np.asarray(inputs[k], dtype=np.int64), k)
+           for k in p.input_fields]
+    return _cube_sampler(p, vec, mat, prep)
+
+
+def cube_sampler_prepare(p: CubeSamplerParams, state: dict, cube_faces) -> dict:
+    """The per-frame part of the model: state and map validated, each channel of the
+    map as one flat int64 array indexed by (face << 2m) | (j << m) | i."""
     enable, bilinear = check_state(state)
     faces = check_faces(p, cube_faces)
-    fc = face_coordinates(p, inputs)
+    return {"enable": enable, "bilinear": bilinear,
+            "channels": [np.ascontiguousarray(faces[..., c]).reshape(-1) for c in range(3)]}
+
+
+def cube_sampler_unchecked(p: CubeSamplerParams, inputs: dict, prep: dict) -> dict:
+    """cube_sampler_model of int64 inputs already known to be in range, with the
+    frame's :func:`cube_sampler_prepare`. The directions are only looked at where the
+    material enables the map (the others are BLACK whatever they are)."""
+    mat = inputs["material"]
+    on = prep["enable"][mat] == 1
+    count = int(np.count_nonzero(on))
+    if count == on.size:
+        return _cube_sampler(p, [inputs[k] for k in p.input_fields], mat, prep)
+    out = {name: np.full(on.shape, BLACK, dtype=np.int64) for name in p.output_fields}
+    if count:
+        sel = np.flatnonzero(on)
+        sub = _cube_sampler(p, [inputs[k][sel] for k in p.input_fields], mat[sel], prep)
+        for name in p.output_fields:
+            out[name][sel] = sub[name]
+    return out
+
+
+def _cube_sampler(p: CubeSamplerParams, vec: list, mat, prep: dict) -> dict:
+    enable, bilinear = prep["enable"], prep["bilinear"]
+    cf = cube_face_unchecked(p.cube, vec)
+    # the arctan ROM of every coordinate code, tabulated once (arctan_lookup)
+    atan, lo = arctan_lookup(p.atan), p.atan.input_format.min_code
+    fc = {"face": cf["face"], "zero": cf["zero"],
+          "s": atan.take(cf["s"] - lo), "t": atan.take(cf["t"] - lo)}
     bil = bilinear[mat]
     i0, fx = cube_axis(p, fc["s"], bil)
     j0, fy = cube_axis(p, fc["t"], bil)
+    m = p.size_bits
     i1 = (i0 + 1) & (p.face_size - 1)
     j1 = (j0 + 1) & (p.face_size - 1)
-    f = fc["face"]
+    # flat texel addresses (face, j, i) of the four corners
+    row0 = (fc["face"] << (2 * m)) | (j0 << m)
+    row1 = (fc["face"] << (2 * m)) | (j1 << m)
+    corners = (row0 | i0, row0 | i1, row1 | i0, row1 | i1)
     show = (enable[mat] == 1) & (fc["zero"] == 0)
     w = p.weight_bits
     out = {}
-    for c, name in enumerate(p.output_fields):
-        ch = faces[..., c]
-        s = bilinear_sum(ch[f, j0, i0], ch[f, j0, i1], ch[f, j1, i0], ch[f, j1, i1],
-                         fx, fy, w)
-        out[name] = np.where(show, round_shift(s, 2 * w), BLACK)
+    for name, ch in zip(p.output_fields, prep["channels"], strict=True):
+        s = bilinear_sum(*(ch.take(a) for a in corners), fx, fy, w)
+        # s >= 0 (weights and texels are): round_shift is half-up
+        out[name] = np.where(show, round_half_up(s, 2 * w), BLACK)
     return out
 
 

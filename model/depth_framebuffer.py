@@ -70,8 +70,8 @@ def depth_framebuffer_model(p: DepthFramebufferParams, inputs: dict, depth_buffe
     x = np.asarray(inputs["x"], np.int64)
     y = np.asarray(inputs["y"], np.int64)
     depth = DEPTH.check_codes(np.asarray(inputs["depth"], np.int64), "depth")
-    outside = (x >= 1 << p.x_bits) | (y >= 1 << p.y_bits) | (x < 0) | (y < 0)
-    if outside.any():
+    if x.size and (x.min() < 0 or y.min() < 0 or x.max() >= 1 << p.x_bits
+                   or y.max() >= 1 << p.y_bits):
         raise ValueError(f"fragment outside the {1 << p.x_bits}x{1 << p.y_bits} buffers")
     if depth_buffer is None:
         depth_buffer = np.full(p.pixels, DEPTH.max_code, np.int64)
@@ -82,26 +82,34 @@ def depth_framebuffer_model(p: DepthFramebufferParams, inputs: dict, depth_buffe
     passed = np.zeros(n, np.int64)
     if n:
         # Running minimum of the depth at each address, in arrival order: sort by
-        # (address, order); offsetting each address group by a decreasing multiple of
-        # 2**25 restarts a global cumulative minimum at every group.
-        order = np.lexsort((np.arange(n), addr))
+        # (address, order) (a stable sort by address); offsetting each address group by
+        # a decreasing multiple of 2**25 restarts a global cumulative minimum at every
+        # group: every key (and buffer word, < 2**24) of an address is below every key
+        # of a smaller address.
+        order = np.argsort(addr, kind="stable")
         a, d = addr[order], depth[order]
-        key = d + ((p.pixels - a) << 25)
-        start = np.r_[True, a[1:] != a[:-1]]
-        init_key = depth_buffer[a] + ((p.pixels - a) << 25)
-        prev = np.where(start, init_key, np.r_[0, np.minimum.accumulate(key)[:-1]])
-        # the first fragment of a group compares with the buffer; the others with the
-        # minimum of the buffer and the group's earlier fragments
-        group_init = np.maximum.accumulate(np.where(start, np.arange(n), 0))
-        prev = np.minimum(prev, init_key[group_init])
+        offset = (p.pixels - a) << 25
+        key = d + offset
+        init_key = depth_buffer[a] + offset
+        # each fragment compares with the minimum of the buffer word (read before the
+        # frame's writes: init_key) and the group's earlier fragments; the minimum of
+        # the keys before a group's first fragment is above its init_key (see above)
+        prev = np.empty(n, dtype=np.int64)
+        prev[0] = init_key[0]
+        np.minimum.accumulate(key[:-1], out=prev[1:])
+        np.minimum(prev, init_key, out=prev)
         ok = key < prev
         passed[order] = ok
         # the last passing fragment of each address is what the buffers hold
         sel = order[ok]
-        last = np.r_[addr[sel][1:] != addr[sel][:-1], True]
-        win = sel[last]
-        depth_buffer[addr[win]] = depth[win]
-        color_buffer[addr[win]] = pack_rgb(inputs["red"], inputs["green"], inputs["blue"])[win]
+        a_sel = a[ok]
+        if sel.size:  # (none passing: no writes)
+            last = np.r_[a_sel[1:] != a_sel[:-1], True]
+            win = sel[last]
+            depth_buffer[a_sel[last]] = depth[win]
+            color_buffer[a_sel[last]] = pack_rgb(np.asarray(inputs["red"], np.int64)[win],
+                                                 np.asarray(inputs["green"], np.int64)[win],
+                                                 np.asarray(inputs["blue"], np.int64)[win])
     out = {k: np.asarray(inputs[k], np.int64) for k in ("x", "y", "depth", "red", "green", "blue")}
     out["passed"] = passed
     out["depth_buffer"] = depth_buffer

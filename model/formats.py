@@ -36,8 +36,12 @@ __all__ = [
     "RECIP_MANT",
     "VECTOR",
     "Fixed",
+    "bit_length",
     "check_width",
+    "leading_zeros",
+    "round_half_up",
     "round_shift",
+    "round_shift_by",
     "saturate",
 ]
 
@@ -119,13 +123,109 @@ def round_shift(x, shift):
 
     ``shift`` may be an array (one shift per element) and may be 0. Works on int64
     arrays and on object arrays of Python ints (for products wider than 63 bits).
+
+    int64 with shifts in [0, 62] takes a fast path with the same bits as the general
+    one (tests/test_model_speed_exactness.py): the bias ``half - (x < 0)`` is formed
+    from the sign word ``x >> 63`` (0 or -1) as ``(2**s + (x >> 63)) >> 1``, which is
+    also 0 for s = 0, and added in wrap-around int64 arithmetic, whose sums do not
+    depend on the order of the additions.
     """
+    x = np.asarray(x)
+    if x.dtype == np.int64:
+        fast = _round_shift_int64(x, shift)
+        if fast is not None:
+            return fast
+    return _round_shift_general(x, shift)
+
+
+def _round_shift_int64(x: np.ndarray, shift):
+    """round_shift of an int64 array, or None where the shifts are not all in [0, 62]."""
+    if x.ndim == 0:
+        return None
+    if isinstance(shift, (int, np.signedinteger)) and not isinstance(shift, bool):
+        s = int(shift)
+        if s == 0:
+            return x + 0
+        if not 0 < s <= 62:
+            return None
+        t = x >> 63
+        t += x
+        t += 1 << (s - 1)
+        t >>= s
+        return t
+    shift = np.asarray(shift)
+    if shift.dtype != np.int64 or shift.size == 0:
+        return None
+    if shift.ndim == 0:
+        return _round_shift_int64(x, int(shift))
+    if (np.broadcast_shapes(x.shape, shift.shape) != x.shape
+            or shift.min() < 0 or shift.max() > 62):
+        return None
+    # bias = (2**s - (x < 0)) >> 1: 2**(s-1) - (x < 0) where s > 0, and 0 where s == 0
+    t = x >> 63                        # -1 where x < 0, else 0
+    t += 1 << shift
+    t >>= 1
+    t += x
+    t >>= shift
+    return t
+
+
+def round_shift_by(x, shift, pow2):
+    """``round_shift(x, shift)`` for an int64 array x and int64 shifts the caller knows
+    to be in [0, 62], with ``pow2 = 1 << shift`` formed once for many x: the int64 fast
+    path's formula, so the same bits."""
+    t = x >> 63
+    t += pow2
+    t >>= 1
+    t += x
+    t >>= shift
+    return t
+
+
+def round_half_up(x, shift: int):
+    """``round_shift(x, shift)`` for int64 codes the caller knows to be >= 0 and an int
+    shift in [0, 62]: ties away from zero are ties upwards there, (x + 2**(s-1)) >> s
+    (the fast path's formula with the sign word 0)."""
+    if shift == 0:
+        return x + 0
+    t = x + (1 << (shift - 1))
+    t >>= shift
+    return t
+
+
+def _round_shift_general(x, shift):
+    """The definition of round_shift, for any integer dtype (object arrays too)."""
     x = np.asarray(x)
     shift = np.asarray(shift)
     one = np.ones_like(x)
     half = np.where(shift > 0, one << np.maximum(shift - 1, 0), 0)
     neg = (x < 0).astype(x.dtype) if x.dtype != object else np.where(x < 0, 1, 0)
     return (x + half - np.where(shift > 0, neg, 0)) >> shift
+
+
+def bit_length(a, *, nonnegative: bool = False) -> np.ndarray:
+    """Bit length of |a| (0 for 0) of int64 codes: ``np.frexp(a.astype(float64))[1]``.
+
+    Read from the biased exponent field of the same float64 values, so it equals the
+    frexp exponent for every int64 input (int64 -> float64 never gives a subnormal, an
+    infinity or a NaN), and the true bit length wherever |a| < 2**53 (exact there).
+    ``nonnegative``: the caller knows a >= 0, so the sign bit is 0 and needs no mask.
+    """
+    e = np.asarray(a, dtype=np.int64).astype(np.float64).view(np.int64) >> 52
+    if not nonnegative:
+        e &= 0x7FF
+    e -= 1022
+    return np.maximum(e, 0)
+
+
+def leading_zeros(v, width: int) -> np.ndarray:
+    """Leading zeros of the low ``width`` bits of int64 codes (``width`` for 0), as the
+    per-bit priority encoder of the hardware; width <= 53 (the masked value is then
+    exact in float64, see :func:`bit_length`)."""
+    if not 1 <= width <= 53:
+        raise ValueError(f"leading_zeros width must be in [1, 53], not {width}")
+    m = np.asarray(v, dtype=np.int64) & ((1 << width) - 1)
+    return width - bit_length(m, nonnegative=True)
 
 
 def saturate(x, fmt: Fixed):

@@ -112,7 +112,7 @@ reflectance mode. :func:`lighting_state` orders the lights to balance the channe
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -124,12 +124,19 @@ from model.formats import (
     RAY_MANT,
     VECTOR,
     Fixed,
+    bit_length,
     check_width,
+    round_half_up,
     round_shift,
 )
-from model.normalize import NormalizeParams, normalize_internals, outputs_from_internals
-from model.phong import PhongParams, phong_model
-from model.reciprocal import ReciprocalParams, reciprocal_model
+from model.normalize import (
+    NormalizeParams,
+    internals_unchecked,
+    length_outputs,
+    unit_components,
+)
+from model.phong import PhongParams, phong_table, phong_unchecked
+from model.reciprocal import ReciprocalParams, reciprocal_unchecked
 
 __all__ = [
     "ACC_FRAC",
@@ -537,113 +544,180 @@ def _dot(a, b):
 
 
 def _clamp_unit(x, V):
-    return np.clip(round_shift(x, V), 0, 1 << V)
+    # = clip(round_shift(x, V), 0, 2**V): a negative x rounds to <= 0 and clips to 0 either
+    # way, and for x >= 0 round_shift is half-up
+    t = round_half_up(np.maximum(x, 0), V)
+    return np.minimum(t, 1 << V, out=t)
 
 
-def _attenuation(p: LightingParams, it: dict, lo: dict, rec: int, lights: dict) -> np.ndarray:
+def _attenuation(p: LightingParams, it: dict, rec: int, lights: dict) -> np.ndarray:
+    """att of every fragment from the L normaliser's internals ``it``."""
     qmax = Q_FORMAT.max_code
+    k1, k2 = lights["k1_mant"][rec], lights["k2_mant"][rec]
+    if k1 == 0 and k2 == 0:  # q = k0 everywhere: one attenuation for all
+        att = _attenuation_of(p, np.array([min(lights["k0"][rec], qmax)], dtype=np.int64))
+        return np.full(it["s"].shape, att[0], dtype=np.int64)
 
     def term(mant, shift, m, e):
+        if mant == 0:  # every product is 0
+            return 0
         prod = mant * m
         r = shift - e
         return np.where(prod == 0, 0, np.where(r <= 0, qmax, round_shift(prod, np.maximum(r, 1))))
 
-    t1 = term(lights["k1_mant"][rec], lights["k1_shift"][rec], lo["len_mant"], lo["len_exp"])
-    t2 = term(lights["k2_mant"][rec], lights["k2_shift"][rec], it["m1c"], it["bs"])
-    q = np.minimum(lights["k0"][rec] + t1 + t2, qmax)
-    lz = Q_FORMAT.width - np.frexp(q.astype(np.float64))[1]
-    qn = np.where(q == 0, 0, (q << np.where(q == 0, 0, lz)) >> (Q_FORMAT.width - p.recip.width))
-    rec_out = reciprocal_model(p.recip, {"q": qn})
+    t1 = 0
+    if k1:
+        lo = length_outputs(it)
+        t1 = term(k1, lights["k1_shift"][rec], lo["len_mant"], lo["len_exp"])
+    t2 = term(k2, lights["k2_shift"][rec], it["m1c"], it["bs"])
+    return _attenuation_of(p, np.minimum(lights["k0"][rec] + t1 + t2, qmax))
+
+
+def _attenuation_of(p: LightingParams, q: np.ndarray) -> np.ndarray:
+    """att = 1/q for the attenuation denominators q (Q_FORMAT codes)."""
+    lz = Q_FORMAT.width - bit_length(q, nonnegative=True)  # the frexp exponent of q
+    qn = (q << lz) >> (Q_FORMAT.width - p.recip.width)  # q = 0: 0 << 32 is 0
+    rec_out = reciprocal_unchecked(p.recip, qn)
     e = lz + p.att_exp_offset - rec_out["shift"]
     att = round_shift(rec_out["mant"], np.maximum(-e, 0))
     return np.where((rec_out["zero"] == 1) | (e >= 1), ATT.max_code, att)
 
 
-def light_terms(p: LightingParams, v: dict, state: dict, rec: int, nh, rh) -> dict:
+def light_terms(p: LightingParams, v: dict, state: dict, rec: int, nh, rh,
+                shin=None) -> dict:
     """The contributions (A, D, S: three channels each, UQ.20) of light record ``rec``
-    to every fragment, and the intermediates (for the tests)."""
+    to every fragment, and the intermediates (for the tests). ``shin``: the fragments'
+    shininess codes, if already looked up. A colour component of 0 contributes 0, and
+    is returned as None (nothing to add)."""
     V = p.vec_frac
     lights, mats = state["lights"], state["materials"]
+    shape = v["px"].shape
     pos = lights["position"][rec]
     if lights["directional"][rec]:
-        lv = [np.broadcast_to(np.int64(pos[j]), v["px"].shape) for j in range(3)]
+        lv = [np.broadcast_to(np.int64(pos[j]), shape) for j in range(3)]
     else:
         lv = [pos[j] - v[k] for j, k in enumerate(("px", "py", "pz"))]
-    it = normalize_internals(p.norm_l, dict(zip(("x", "y", "z"), lv, strict=True)))
-    lo = outputs_from_internals(p.norm_l, it)
-    lh = [lo["ux"], lo["uy"], lo["uz"]]
+    # |L| <= 2 (2**17) - 1: the normaliser's clamp of its most negative code never acts
+    assert p.norm_l.max_mag >= (1 << POSITION.width) - 1
+    it = internals_unchecked(p.norm_l, lv)
+    lh = unit_components(p.norm_l, it)
     if lights["directional"][rec]:
-        att = np.full(v["px"].shape, 1 << ATT.frac, dtype=np.int64)
+        att = np.full(shape, 1 << ATT.frac, dtype=np.int64)
     else:
-        att = _attenuation(p, it, lo, rec, lights)
+        att = _attenuation(p, it, rec, lights)
     d_n, d_r = _dot(lh, nh), _dot(lh, rh)
     diff = _clamp_unit(d_n, V)
-    shin = mats["shininess"][v["material"]]
-    y_spec = phong_model(p.phong, {"x": _clamp_unit(d_r, V), "n": shin})["y"]
+    x = _clamp_unit(d_r, V)
+    if x.size >= TABULATE:  # x**n of every x in [0, 1.0] for each material's n
+        size = p.phong.x_one + 1
+        y_spec = _phong_by_material(p.phong, tuple(mats["shininess"].tolist())).take(
+            v["material"] * size + x)
+    else:
+        if shin is None:
+            shin = mats["shininess"][v["material"]]
+        y_spec = phong_unchecked(p.phong, x, shin)
     spec = np.where(d_n > 0, y_spec, 0)
     if lights["spot"][rec]:
         sd = [np.int64(c) << (V - VECTOR.frac) for c in lights["spot_direction"][rec]]
         c = -_dot(lh, sd)
         cone = c >= np.int64(lights["spot_cos_cutoff"][rec]) << (2 * V - COS.frac)
-        y_spot = phong_model(p.phong, {"x": _clamp_unit(c, V),
-                                       "n": np.int64(lights["spot_exponent"][rec])})["y"]
+        x, n = _clamp_unit(c, V), int(lights["spot_exponent"][rec])
+        y_spot = (phong_table(p.phong, n).take(x) if x.size >= TABULATE
+                  else phong_unchecked(p.phong, x, np.int64(n)))
         spot = np.where(cone, y_spot, 0)
+        f = round_half_up(att * spot, 15)
     else:
-        spot = np.full(v["px"].shape, 1 << 15, dtype=np.int64)
-    f = round_shift(att * spot, 15)
-    fd = round_shift(f * diff, V)
-    fs = round_shift(f * spec, 15)
+        spot = np.full(shape, 1 << 15, dtype=np.int64)
+        f = att  # round_shift(att * 2**15, 15) is att: att >= 0, nothing to round
+    # every factor and colour from here on is >= 0 (att, spot, diff, spec and the
+    # colour codes are unsigned), so round_shift is round_half_up
+    fd = round_half_up(f * diff, V)
+    fs = round_half_up(f * spec, 15)
     sh = ATT.frac + COLOR.frac - ACC_FRAC
+
+    def color(factor, key):
+        # per channel; equal components give the same term (computed once)
+        terms = {int(c): round_half_up(factor * c, sh) for c in set(lights[key][rec]) if c}
+        return [terms.get(int(c)) for c in lights[key][rec]]
+
     return {
-        "A": [round_shift(f * lights["ambient"][rec][j], sh) for j in range(3)],
-        "D": [round_shift(fd * lights["diffuse"][rec][j], sh) for j in range(3)],
-        "S": [round_shift(fs * lights["specular"][rec][j], sh) for j in range(3)],
+        "A": color(f, "ambient"), "D": color(fd, "diffuse"), "S": color(fs, "specular"),
         "att": att, "spot": spot, "f": f, "diff": diff, "spec": spec, "lh": lh,
     }
+
+
+#: Fragment count from which DirectPhong's x**n is looked up in tables of the model
+#: (phong_table: the same bits) rather than computed per fragment.
+TABULATE = 1 << 14
+
+
+@lru_cache(maxsize=16)
+def _phong_by_material(pp: PhongParams, shininess: tuple[int, ...]) -> np.ndarray:
+    """phong_table of each material's shininess, end to end: [m * (x_one + 1) + x]."""
+    t = np.concatenate([phong_table(pp, n) for n in shininess])
+    t.setflags(write=False)  # shared by every caller (and thread)
+    return t
 
 
 def lighting_model(p: LightingParams, inputs: dict, state: dict) -> dict:
     """Bit-exact {"base_r", ..., "spec_b"} for the integer input arrays and the state."""
     v = _check_inputs(inputs)
     check_state(state)
-    shape = v["px"].shape
-    nh = _unit_codes(p.norm_n, v, ("nx", "ny", "nz"))
-    rh = _unit_codes(p.norm_r, v, ("rx", "ry", "rz"))
+    return lighting_unchecked(p, v, state)
+
+
+def lighting_unchecked(p: LightingParams, v: dict, state: dict) -> dict:
+    """lighting_model of int64 inputs already known to be in range, and of a checked
+    state. The reflectance mode reads neither the vectors nor the positions; in
+    directphong mode, dr .. sb are not read."""
+    mats = state["materials"]
+    mat = v["material"]
     acc_max = (1 << ACC_BITS) - 1
     ga = state["global_ambient"]
-    acc = {"A": [np.full(shape, np.int64(ga[j]) << (ACC_FRAC - COLOR.frac)) for j in range(3)],
-           "D": [np.zeros(shape, dtype=np.int64) for _ in range(3)],
-           "S": [np.zeros(shape, dtype=np.int64) for _ in range(3)]}
+    # the accumulators start as numbers (the same for every fragment) and become arrays
+    # when a term is added
+    acc = {"A": [int(ga[j]) << (ACC_FRAC - COLOR.frac) for j in range(3)],
+           "D": [0, 0, 0], "S": [0, 0, 0]}
     if state["mode"] == 1:
         for j, ch in enumerate("rgb"):
             acc["D"][j] = expand_unorm8(v[f"d{ch}"]) << (ACC_FRAC - 16)
             acc["S"][j] = expand_unorm8(v[f"s{ch}"]) << (ACC_FRAC - 16)
-    else:
+    elif np.any(state["lights"]["enabled"]):  # (N^ and R^ are only read by the lights)
+        nh = _unit_codes(p.norm_n, v, ("nx", "ny", "nz"))
+        rh = _unit_codes(p.norm_r, v, ("rx", "ry", "rz"))
+        shin = mats["shininess"][mat] if mat.size < TABULATE else None
         for rec in range(LIGHTS):
             if state["lights"]["enabled"][rec]:
-                t = light_terms(p, v, state, rec, nh, rh)
+                t = light_terms(p, v, state, rec, nh, rh, shin)
                 for key in "ADS":
+                    a = acc[key]
                     for j in range(3):
-                        acc[key][j] = acc[key][j] + t[key][j]
-    mats = state["materials"]
-    mat = v["material"]
+                        if t[key][j] is None:
+                            continue
+                        if isinstance(a[j], np.ndarray):  # a sum made here: add in place
+                            a[j] += t[key][j]
+                        else:
+                            a[j] = a[j] + t[key][j]
     out = {}
     sh = ACC_FRAC - OPERAND.frac
+    # accumulators, material colours and their products are all >= 0: half-up rounding
     for j, ch in enumerate("rgb"):
-        op = {key: np.minimum(round_shift(np.minimum(acc[key][j], acc_max), sh),
+        op = {key: np.minimum(round_half_up(np.minimum(acc[key][j], acc_max), sh),
                               OPERAND.max_code) for key in "ADS"}
-        base = ((mats["emission"][mat, j] << OPERAND.frac) + mats["ambient"][mat, j] * op["A"]
-                + mats["diffuse"][mat, j] * op["D"])
-        out[f"base_{ch}"] = np.minimum(round_shift(base, OPERAND.frac), COLOR.max_code)
-        out[f"spec_{ch}"] = np.minimum(round_shift(mats["specular"][mat, j] * op["S"],
-                                                   OPERAND.frac), COLOR.max_code)
-    return {k: out[k].astype(np.int64) for k in OUTPUT_FIELDS}
+        col = {k: mats[k][:, j].take(mat) for k in ("emission", "ambient", "diffuse",
+                                                     "specular")}
+        base = ((col["emission"] << OPERAND.frac) + col["ambient"] * op["A"]
+                + col["diffuse"] * op["D"])
+        out[f"base_{ch}"] = np.minimum(round_half_up(base, OPERAND.frac), COLOR.max_code)
+        out[f"spec_{ch}"] = np.minimum(round_half_up(col["specular"] * op["S"],
+                                                     OPERAND.frac), COLOR.max_code)
+    return {k: out[k] for k in OUTPUT_FIELDS}
 
 
 def _unit_codes(np_: NormalizeParams, v: dict, keys) -> list[np.ndarray]:
-    it = normalize_internals(np_, dict(zip(("x", "y", "z"), (v[k] for k in keys), strict=True)))
-    out = outputs_from_internals(np_, it)
-    return [out["ux"], out["uy"], out["uz"]]
+    """(ux, uy, uz) of the normaliser for in-range components (its checks skipped)."""
+    return unit_components(np_, internals_unchecked(np_, [np.maximum(v[k], -np_.max_mag)
+                                                          for k in keys]))
 
 
 # ---------------------------------------------------------------------------------------

@@ -78,7 +78,13 @@ from functools import cached_property
 
 import numpy as np
 
-from model.formats import DSP_OPERAND_BITS, VECTOR, Fixed, check_width, round_shift
+from model.formats import (
+    DSP_OPERAND_BITS,
+    VECTOR,
+    Fixed,
+    bit_length,
+    check_width,
+)
 
 __all__ = [
     "INPUT_FIELDS",
@@ -258,7 +264,7 @@ def rsqrt_table(p: NormalizeParams) -> tuple[np.ndarray, np.ndarray]:
 
 def _bit_length(a: np.ndarray) -> np.ndarray:
     # a < 2**40 is exact in float64, so frexp's exponent is the bit length (0 for 0).
-    return np.frexp(np.asarray(a).astype(np.float64))[1].astype(np.int64)
+    return bit_length(a, nonnegative=True)
 
 
 def _vector(p: NormalizeParams, inputs: dict) -> tuple[list[np.ndarray], np.ndarray]:
@@ -276,26 +282,43 @@ def normalize_internals(p: NormalizeParams, inputs: dict) -> dict:
     bs (bit_length(s) - 1, so s ~= m1c * 2**(bs - 17)).
     """
     v, clamped = _vector(p, inputs)
+    it = internals_unchecked(p, v, clamped)
+    it["hi"] = it["hi"] == 1
+    return it
+
+
+def internals_unchecked(p: NormalizeParams, v: list[np.ndarray], clamped=None) -> dict:
+    """normalize_internals of int64 components already clamped to >= -max_mag, with
+    ``hi`` as int64 0/1 (normalize_internals makes it a bool).
+
+    From b = bit_length(s) and bs = b - 1 (0 for s = 0): k = bs >> 1, and hi (lz = S - b
+    even; S = 2w is even) is bs odd, which is 0 for s = 0 as the datapath has it."""
     a = [np.abs(c) for c in v]
-    s = a[0] * a[0] + a[1] * a[1] + a[2] * a[2]
+    s = a[0] * a[0]
+    s += a[1] * a[1]
+    s += a[2] * a[2]
     zero = s == 0
     b = _bit_length(s)
     S, M, K, D = p.s_bits, p.mant_frac, p.index_bits, p.dx_bits
+    assert S % 2 == 0
     lz = S - b
-    sn = s << np.where(zero, 0, lz)
-    hi = ((lz & 1) == 0) & ~zero
-    k = np.where(zero, 0, (b - 1) >> 1)
+    sn = s << lz  # s = 0: 0 << S is 0 (S < 64)
+    bs = np.where(zero, 0, b - 1)
+    hi = bs & 1
+    k = bs >> 1
     f = sn & ((1 << M) - 1)
-    row = (f >> (M - K)) + (hi.astype(np.int64) << K)
+    row = (f >> (M - K)) | (hi << K)  # f >> (M - K) < 2**K
     dx = (f >> p.drop_bits) & ((1 << D) - 1)
     c0, c1 = p.table
-    y = ((c0[row] << D) - c1[row] * dx) >> p.y_shift
-    y = np.minimum(y, (1 << RSQRT_BITS) - 1)
-    # top 18 bits of the normalised s: UQ1.17 of m1 (truncated)
+    y = c0.take(row) << D
+    y -= c1.take(row) * dx
+    y >>= p.y_shift
+    np.minimum(y, (1 << RSQRT_BITS) - 1, out=y)
+    # top 18 bits of the normalised s: UQ1.17 of m1 (truncated); 0 for s = 0
     m1c = sn >> (S - LEN_FRAC - 1) if S >= LEN_FRAC + 1 else sn << (LEN_FRAC + 1 - S)
     return {"a": a, "neg": [c < 0 for c in v], "clamped": clamped, "s": s, "zero": zero,
             "lz": lz, "hi": hi, "k": k, "row": row, "dx": dx, "y": y,
-            "m1c": np.where(zero, 0, m1c), "bs": np.where(zero, 0, b - 1)}
+            "m1c": m1c, "bs": bs}
 
 
 def normalize_model(p: NormalizeParams, inputs: dict) -> dict:
@@ -306,23 +329,43 @@ def normalize_model(p: NormalizeParams, inputs: dict) -> dict:
 
 def outputs_from_internals(p: NormalizeParams, it: dict) -> dict:
     """The model's outputs from :func:`normalize_internals` (for units that embed it)."""
-    sh = RSQRT_BITS + it["k"] - p.out_frac
-    out = {}
-    for name, a, neg in zip(UNIT_FIELDS, it["a"], it["neg"], strict=True):
-        mag = round_shift(a * it["y"], sh)
-        out[name] = np.where(it["zero"], 0, np.where(neg, -mag, mag)).astype(np.int64)
+    out = dict(zip(UNIT_FIELDS, unit_components(p, it), strict=True))
     out["zero"] = it["zero"].astype(np.int64)
     out["clamped"] = it["clamped"].astype(np.int64)
     if p.with_length:
-        out.update(_length(it))
+        out.update(length_outputs(it))
     return out
 
 
-def _length(it: dict) -> dict:
-    lm = round_shift(it["m1c"] * it["y"], RSQRT_BITS - it["hi"].astype(np.int64))
-    lm = np.minimum(lm, (1 << (LEN_FRAC + 1)) - 1)
-    return {"len_mant": np.where(it["zero"], 0, lm).astype(np.int64),
-            "len_exp": it["k"].astype(np.int64)}
+def unit_components(p: NormalizeParams, it: dict) -> list[np.ndarray]:
+    """(ux, uy, uz) from :func:`normalize_internals`.
+
+    Each is round_shift(|v_i| y, sh) with its sign: |v_i| y >= 0 (y > 0: the table
+    interpolates a positive function from above its next node) and sh = RSQRT_BITS - F
+    + k >= 2, so the rounding is the half-up (x + 2**(sh-1)) >> sh, one bias for the
+    three. The zero vector has |v_i| = 0 and so gives 0.
+    """
+    sh = it["k"] + (RSQRT_BITS - p.out_frac)
+    assert RSQRT_BITS - p.out_frac >= 1
+    half = 1 << (sh - 1)
+    out = []
+    for a, neg in zip(it["a"], it["neg"], strict=True):
+        mag = a * it["y"]
+        mag += half
+        mag >>= sh
+        out.append(np.where(neg, -mag, mag))
+    return out
+
+
+def length_outputs(it: dict) -> dict:
+    """len_mant, len_exp from :func:`normalize_internals` (with_length)."""
+    # m1c y >= 0; shift 18 - hi in {17, 18}; s = 0 has m1c = 0 and so gives 0
+    sh = RSQRT_BITS - it["hi"].astype(np.int64)
+    lm = it["m1c"] * it["y"]
+    lm += 1 << (sh - 1)
+    lm >>= sh
+    return {"len_mant": np.minimum(lm, (1 << (LEN_FRAC + 1)) - 1, out=lm),
+            "len_exp": it["k"]}
 
 
 def length_value(out: dict) -> np.ndarray:

@@ -62,11 +62,13 @@ from model.formats import (
     RECIP_MANT,
     Fixed,
     check_width,
+    leading_zeros,
     round_shift,
+    round_shift_by,
     saturate,
 )
 from model.rasterizer import MATRIX_FIELDS, PLANE_ATTRIBUTE, PLANE_FORMAT, PLANES
-from model.reciprocal import ReciprocalParams, reciprocal_model
+from model.reciprocal import ReciprocalParams, reciprocal_unchecked
 from model.scene import ATTRIBUTES
 
 __all__ = [
@@ -177,6 +179,11 @@ def perspective_state(scene) -> dict:
             for a in ATTRIBUTES}
 
 
+def perspective_checked_state(state) -> dict:
+    """The state as ``perspective_unchecked`` takes it (checked; None: all homogeneous)."""
+    return _state(state)
+
+
 def _state(state) -> dict:
     state = dict.fromkeys(ATTRIBUTES, 1) if state is None else state
     out = {}
@@ -192,10 +199,7 @@ def _state(state) -> dict:
 
 
 def _leading_zeros(v: np.ndarray, width: int) -> np.ndarray:
-    lz = np.full(v.shape, width, dtype=np.int64)
-    for k in range(width):
-        lz = np.where((v >> k) & 1 == 1, width - 1 - k, lz)
-    return lz
+    return leading_zeros(v, width)
 
 
 def _normalise(p: PerspectiveParams, q: np.ndarray):
@@ -204,8 +208,8 @@ def _normalise(p: PerspectiveParams, q: np.ndarray):
     qc = np.maximum(q, 0)
     zero = qc == 0
     lz = _leading_zeros(qc, M)
-    qn = np.where(zero, 0, qc << np.where(zero, 0, lz))
-    rec = reciprocal_model(p.recip, {"q": qn >> (M - Wr)})
+    qn = qc << lz  # q <= 0: 0 << M is 0
+    rec = reciprocal_unchecked(p.recip, qn >> (M - Wr))
     return qc, lz, zero, rec["mant"], rec["shift"]
 
 
@@ -219,31 +223,67 @@ def perspective_model(p: PerspectiveParams, inputs: dict, state: dict | None = N
     modes = _state(state)
     ins = {k: fmt.check_codes(np.asarray(inputs[k], dtype=np.int64), k)
            for k, fmt in p.input_formats.items()}
+    return perspective_unchecked(p, ins, modes, shared_shift=shared_shift)
+
+
+def perspective_unchecked(p: PerspectiveParams, ins: dict, modes: dict, *,
+                          shared_shift: bool = True, flags: bool = True,
+                          planes=None) -> dict:
+    """perspective_model of int64 inputs already known to be in range, and of the
+    checked state (``_state``). ``flags=False`` leaves out ``persp_clamped`` (for a
+    caller that does not read it). ``planes``: only these attribute planes (each is
+    made from q and its own plane alone), and x, y: the inputs need only those."""
     M, Wr = p.mag_bits, p.recip_width
     qc, lz, zero, mant, shift = _normalise(p, ins["q"])
     out = {"x": ins["x"], "y": ins["y"]}
-    clamped = np.zeros(qc.shape, dtype=bool)
-    for pl in ATTR_PLANES:
+    homogeneous = [pl for pl in ATTR_PLANES if modes[PLANE_ATTRIBUTE[pl]]]
+    # q <= 0 flags every homogeneous attribute (and gives it 0: below)
+    clamped = zero.copy() if homogeneous else np.zeros(qc.shape, dtype=bool)
+    if not flags:
+        clamped = None
+    nqc = -qc
+    drop = M - (AQ_BITS - 1)
+    k_of = {}  # product shift -> the per-fragment shift (1 where q <= 0), 2**shift
+    for pl in ATTR_PLANES if planes is None else planes:
         fmt = PLANE_FORMAT[pl]
         aq = ins[pl]
-        if modes[PLANE_ATTRIBUTE[pl]]:
-            aqc = np.clip(aq, -qc, qc)
-            aqn = aqc << np.where(zero, 0, lz)
-            if not shared_shift:  # keep 18 bits at q's *unshifted* scale, then realign
-                aqn = round_shift(aqc, M - (AQ_BITS - 1)) << (M - (AQ_BITS - 1))
-                aqn = aqn << np.where(zero, 0, lz)
-            a18 = np.clip(round_shift(aqn, M - (AQ_BITS - 1)), -(1 << (AQ_BITS - 1)),
-                          (1 << (AQ_BITS - 1)) - 1)
-            k = p.product_shift(pl) - (Wr - shift)
-            val = np.where(zero, 0, round_shift(a18 * mant, np.where(zero, 1, k)))
-            val, over = saturate(val, fmt)
-            clamped |= over | (aqc != aq) | zero
+        if pl in homogeneous:
+            aqc = np.minimum(np.maximum(aq, nqc), qc)
+            # q <= 0: aqc is 0, so everything below is 0 without masking
+            aqn = aqc << lz
+            if shared_shift:
+                # |aqn| <= qc << lz < 2**M, so the rounded value is in [-2**17, 2**17]:
+                # of the clip to 18 bits signed only the top end can act
+                a18 = np.minimum(round_shift(aqn, drop), (1 << (AQ_BITS - 1)) - 1)
+            else:  # keep 18 bits at q's *unshifted* scale, then realign
+                aqn = round_shift(aqc, drop) << drop
+                aqn = aqn << lz
+                a18 = np.clip(round_shift(aqn, drop), -(1 << (AQ_BITS - 1)),
+                              (1 << (AQ_BITS - 1)) - 1)
+            ps = p.product_shift(pl)
+            if ps not in k_of:
+                k = np.where(zero, 1, shift + (ps - Wr))
+                fits = k.size == 0 or (k.min() >= 0 and k.max() <= 62)
+                k_of[ps] = (k, (1 << k) if fits else None)
+            k, pow2 = k_of[ps]
+            val = (round_shift(a18 * mant, k) if pow2 is None
+                   else round_shift_by(a18 * mant, k, pow2))
+            sat = np.minimum(np.maximum(val, fmt.min_code), fmt.max_code)  # np.clip
+            if flags:
+                clamped |= sat != val  # saturate's flag
+                clamped |= aqc != aq
+            val = sat
         else:
             val, over = saturate(round_shift(aq, p.linear_shift(pl)), fmt)
-            clamped |= over
+            if flags:
+                clamped |= over
         out[pl] = val
+    if planes is not None:
+        return out
     for c in (*MATRIX_FIELDS, "material"):
         out[c] = ins[c]
+    if not flags:
+        return {k: np.asarray(out[k], dtype=np.int64) for k in OUTPUT_FIELDS[:-1]}
     out["persp_clamped"] = clamped.astype(np.int64)
     return {k: np.asarray(out[k], dtype=np.int64) for k in OUTPUT_FIELDS}
 

@@ -116,7 +116,7 @@ Widths (defaults in brackets)
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -126,6 +126,7 @@ from model.formats import (
     PHONG_X,
     PHONG_Y,
     Fixed,
+    bit_length,
     check_width,
     round_shift,
 )
@@ -395,7 +396,7 @@ def exp_table(p: PhongParams) -> tuple[np.ndarray, np.ndarray]:
 def _leading_zeros(v: np.ndarray, width: int) -> np.ndarray:
     """Leading zeros of ``width``-bit codes (``width`` for 0): frexp's exponent is the
     bit length, exact for integers below 2**53."""
-    return width - np.frexp(v.astype(np.float64))[1].astype(np.int64)
+    return width - bit_length(v)
 
 
 def l_code(p: PhongParams, x: np.ndarray) -> np.ndarray:
@@ -424,6 +425,11 @@ def phong_model(p: PhongParams, inputs: dict) -> dict:
     n = p.n_format.check_codes(np.asarray(inputs["n"], dtype=np.int64), "n")
     # x and n broadcast against each other; steps 1-2 run on x's own shape.
     clamped = (x > p.x_one) | (n > p.n_max)
+    return {"y": phong_unchecked(p, x, n), "clamped": clamped.astype(np.int64)}
+
+
+def phong_unchecked(p: PhongParams, x: np.ndarray, n) -> np.ndarray:
+    """The y output of phong_model for int64 codes already known to be in range."""
     ns = np.minimum(n, p.n_max)
     one = (ns == 0) | (x >= p.x_one)
     zero = (x == 0) & ~one
@@ -441,8 +447,17 @@ def phong_model(p: PhongParams, inputs: dict) -> dict:
     big = ip > p.y_frac
     sh = np.where(big, 0, ip)
     y = round_shift(t, p.exp_table_frac + DE - p.y_frac + sh)
-    y = np.where(one, p.y_one, np.where(zero | big, 0, y))
-    return {"y": y.astype(np.int64), "clamped": clamped.astype(np.int64)}
+    return np.where(one, p.y_one, np.where(zero | big, 0, y))
+
+
+@lru_cache(maxsize=64)
+def phong_table(p: PhongParams, n: int) -> np.ndarray:
+    """y of every x code in [0, 1.0] for the exponent code n (read-only): the model
+    itself, tabulated, so ``phong_table(p, n)[x]`` is ``phong_unchecked(p, x, n)`` bit
+    for bit for those x. For callers with many fragments and few exponents."""
+    t = phong_unchecked(p, np.arange(p.x_one + 1, dtype=np.int64), np.int64(n))
+    t.setflags(write=False)
+    return t
 
 
 def phong_reference(p: PhongParams, inputs: dict) -> np.ndarray:

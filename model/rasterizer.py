@@ -220,6 +220,14 @@ def _wrap(v, bits: int):
     return ((v + half) & ((1 << bits) - 1)) - half
 
 
+def _wrap_top(v, bits: int, top: int) -> np.ndarray:
+    """``_wrap(v, bits) >> (bits - top)`` for int64 arrays: the top ``top`` of the low
+    ``bits`` bits, sign-extended. Shifted up to bit 63 as unsigned words (modulo 2**64,
+    which keeps the low bits' residue mod 2**bits) and back down arithmetically."""
+    u = v.view(np.uint64) << np.uint64(64 - bits)
+    return u.view(np.int64) >> (64 - top)
+
+
 def rasterizer_state(scene) -> dict:
     """Per-frame state of the rasterizer from a Scene: the clip column x_max."""
     return {"x_max": int(scene.width) - 1}
@@ -274,6 +282,16 @@ def rasterize_rows(p: RasterizerParams, records: dict, state: dict) -> dict:
     and last pixel along ``dir``), ``length`` (0 for an empty row), ``dir``, and
     ``<plane>`` (the accumulator at the span's first pixel, wrapped to A bits).
     """
+    spans = _row_spans(p, records, state)
+    out = {k: spans[k] for k in ("tri", "y", "start", "end", "length", "dir")}
+    out.update(_row_planes(p, spans, spans["_rec"]))
+    out["_rec"] = spans["_rec"]
+    return out
+
+
+def _row_spans(p: RasterizerParams, records: dict, state: dict) -> dict:
+    """rasterize_rows without the planes, and what they are made from (``_j``,
+    ``_carries``, ``_use_col``, ``_rec``)."""
     rec = _check_records(p, records)
     x_max = _check_state(p, state)
     ru, rl = rec["rows_upper"], rec["rows_lower"]
@@ -290,35 +308,76 @@ def rasterize_rows(p: RasterizerParams, records: dict, state: dict) -> dict:
     end = np.where(d == 0, np.minimum(xs, x_max), np.maximum(xs, 0))
     length = np.maximum(np.where(d == 0, end - start, start - end) + 1, 0)
     use_col = np.where(d == 0, xl < 0, xl > x_max)
-    out = {"tri": tri, "y": rec["y_start"][tri] + j, "start": start, "end": end,
-           "length": length, "dir": d}
+    return {"tri": tri, "y": rec["y_start"][tri] + j, "start": start, "end": end,
+            "length": length, "dir": d, "_j": j, "_carries": carries, "_use_col": use_col,
+            "_rec": rec}
+
+
+def _row_planes(p: RasterizerParams, spans: dict, rec: dict, r0: int = 0,
+                r1: int | None = None, planes=PLANES) -> dict:
+    """The planes' start values (wrapped to A bits) of rows r0 to r1 of ``_row_spans``."""
+    tri, j = spans["tri"][r0:r1], spans["_j"][r0:r1]
+    carries, use_col = spans["_carries"][r0:r1], spans["_use_col"][r0:r1]
+    out = {}
     A = p.acc_bits
-    for pl in PLANES:
+    for pl in planes:
         a_edge = (rec[f"{pl}_edge"][tri] + (j - carries) * rec[f"{pl}_inc0"][tri]
                   + carries * rec[f"{pl}_inc1"][tri])
         a_col = rec[f"{pl}_col"][tri] + j * rec[f"{pl}_dy"][tri]
         out[pl] = _wrap(np.where(use_col, a_col, a_edge), A)
-    out["_rec"] = rec
     return out
 
 
 def rasterize(p: RasterizerParams, records: dict, state: dict) -> tuple[dict, np.ndarray]:
     """Every fragment in output order, and the index of the record each comes from."""
-    rows = rasterize_rows(p, records, state)
+    frags, tri = rasterize_fragments(p, rasterize_plan(p, records, state))
+    return {k: v.astype(np.int64) for k, v in frags.items()}, tri
+
+
+def rasterize_plan(p: RasterizerParams, records: dict, state: dict) -> dict:
+    """The row spans of :func:`rasterize_rows` (their planes are made with the
+    fragments, by :func:`rasterize_fragments`) and, for each fragment in output order,
+    its row (``row``); ``first``: the index of each row's first fragment; ``count``."""
+    rows = _row_spans(p, records, state)
     rec = rows.pop("_rec")
     length = rows["length"]
-    row = np.repeat(np.arange(length.size), length)
-    n = np.arange(row.size) - np.repeat(np.cumsum(length) - length, length)
+    return {"rows": rows, "rec": rec, "row": np.repeat(np.arange(length.size), length),
+            "first": np.cumsum(length) - length, "count": int(length.sum())}
+
+
+def rasterize_fragments(p: RasterizerParams, plan: dict, lo: int = 0,
+                        hi: int | None = None, *, index=None, planes=PLANES,
+                        constants: bool = True) -> tuple[dict, np.ndarray]:
+    """Fragments ``lo`` to ``hi`` (default: all) of a :func:`rasterize_plan`, or the
+    fragments numbered ``index`` (increasing), and the index of the record each comes
+    from: each fragment is a function of its row and its position n along the span
+    alone, so any of them can be made on its own (with the planes of its rows only).
+    ``planes``, ``constants``: the fields to make (default all: x, y are always made)."""
+    rows, rec = plan["rows"], plan["rec"]
+    if index is None:
+        row = plan["row"][lo:hi]
+        num = np.arange(lo, lo + row.size)
+    else:
+        num = np.asarray(index, dtype=np.int64)
+        row = plan["row"][num]
+    fields = ["x", "y", *planes, *(p.constant_formats if constants else ())]
+    if not row.size:
+        return {k: np.zeros(0, dtype=np.int64) for k in fields}, row
+    r0 = int(row.min())
+    start = _row_planes(p, rows, rec, r0, int(row.max()) + 1, planes)
+    n = num - plan["first"][row]
     d = rows["dir"][row]
     tri = rows["tri"][row]
     frags = {"x": rows["start"][row] + np.where(d == 0, n, -n), "y": rows["y"][row]}
-    shift = p.acc_bits - p.frag_bits
-    for pl in PLANES:
-        acc = _wrap(rows[pl][row] + n * rec[f"{pl}_step"][tri], p.acc_bits)
-        frags[pl] = acc >> shift
-    for c in p.constant_formats:
-        frags[c] = rec[c][tri]
-    return {k: v.astype(np.int64) for k, v in frags.items()}, tri
+    local = row - r0
+    for pl in planes:
+        acc = start[pl].take(local)
+        acc += n * rec[f"{pl}_step"].take(tri)
+        frags[pl] = _wrap_top(acc, p.acc_bits, p.frag_bits)
+    if constants:
+        for c in p.constant_formats:
+            frags[c] = rec[c][tri]
+    return frags, tri
 
 
 def rasterizer_model(p: RasterizerParams, records: dict, state: dict) -> dict:

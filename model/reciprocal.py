@@ -39,7 +39,14 @@ from functools import cached_property
 
 import numpy as np
 
-from model.formats import DSP_OPERAND_BITS, RECIP_IN, RECIP_MANT, Fixed, check_width
+from model.formats import (
+    DSP_OPERAND_BITS,
+    RECIP_IN,
+    RECIP_MANT,
+    Fixed,
+    check_width,
+    leading_zeros,
+)
 
 __all__ = [
     "ReciprocalParams",
@@ -141,26 +148,29 @@ def reciprocal_table(p: ReciprocalParams) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _leading_zeros(q: np.ndarray, width: int) -> np.ndarray:
-    lz = np.full(q.shape, width, dtype=np.int64)
-    for k in range(width):  # the highest set bit wins
-        lz = np.where((q >> k) & 1 == 1, width - 1 - k, lz)
-    return lz
+    # the highest set bit of the low `width` bits wins (width <= 32 here)
+    return leading_zeros(q, width)
 
 
 def reciprocal_model(p: ReciprocalParams, inputs: dict) -> dict:
     """Bit-exact outputs {"mant", "shift", "zero"} for inputs {"q"} (integer arrays)."""
     q = p.input_format.check_codes(np.asarray(inputs["q"], dtype=np.int64), "q")
+    return reciprocal_unchecked(p, q)
+
+
+def reciprocal_unchecked(p: ReciprocalParams, q: np.ndarray) -> dict:
+    """reciprocal_model of an int64 array q already known to be in range."""
     zero = q == 0
     lz = _leading_zeros(q, p.width)
-    qn = np.where(zero, 0, q << np.where(zero, 0, lz))
+    qn = q << lz  # Q = 0: 0 << width is 0 (width <= 32)
     f = qn & ((1 << p.mant_frac) - 1)
     idx = f >> p.dx_bits
     dx = f & ((1 << p.dx_bits) - 1)
     c0, c1 = p.table
-    prod = c1[idx] * dx
+    prod = c1.take(idx) * dx
     if p.dx_bits:
         prod = (prod + (1 << (p.dx_bits - 1))) >> p.dx_bits
-    y = c0[idx] - prod
+    y = c0.take(idx) - prod
     drop = p.table_frac - p.out_frac
     r = (y + (1 << (drop - 1))) >> drop
     carry = r >> (p.out_frac + 1)  # rounded up to 2.0
@@ -168,8 +178,7 @@ def reciprocal_model(p: ReciprocalParams, inputs: dict) -> dict:
     shift = p.width - lz - carry
     mant = np.where(zero, (1 << (p.out_frac + 1)) - 1, mant)
     shift = np.where(zero, 0, shift)
-    return {"mant": mant.astype(np.int64), "shift": shift.astype(np.int64),
-            "zero": zero.astype(np.int64)}
+    return {"mant": mant, "shift": shift, "zero": zero.astype(np.int64)}
 
 
 def reciprocal_value(p: ReciprocalParams, out: dict) -> np.ndarray:

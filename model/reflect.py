@@ -69,8 +69,9 @@ from model.formats import (
     RAY_MANT,
     VECTOR,
     Fixed,
+    bit_length,
     check_width,
-    round_shift,
+    round_shift_by,
 )
 
 __all__ = [
@@ -209,6 +210,10 @@ def _vectors(p: ReflectParams, inputs: dict):
 def reflect_exact(p: ReflectParams, inputs: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Exact (Rx, Ry, Rz) as int64 arrays (|R_i| < 2**(3w) <= 2**51), equation 3-4."""
     n, e = _vectors(p, inputs)
+    return _exact(n, e)
+
+
+def _exact(n, e):
     d = n[0] * e[0] + n[1] * e[1] + n[2] * e[2]
     nn = n[0] * n[0] + n[1] * n[1] + n[2] * n[2]
     return tuple(2 * ni * d - nn * ei for ni, ei in zip(n, e, strict=True))
@@ -216,7 +221,7 @@ def reflect_exact(p: ReflectParams, inputs: dict) -> tuple[np.ndarray, np.ndarra
 
 def _bit_length(a: np.ndarray) -> np.ndarray:
     # a < 2**51 is exact in float64, so frexp's exponent is the bit length (0 for 0).
-    return np.frexp(a.astype(np.float64))[1].astype(np.int64)
+    return bit_length(a)
 
 
 def reflect_model(p: ReflectParams, inputs: dict) -> dict:
@@ -224,10 +229,23 @@ def reflect_model(p: ReflectParams, inputs: dict) -> dict:
     r = reflect_exact(p, inputs)
     a = np.maximum(np.maximum(np.abs(r[0]), np.abs(r[1])), np.abs(r[2]))
     assert a.size == 0 or a.max() < (1 << p.mag_bits)
+    return _scaled(p, r, a)
+
+
+def reflect_unchecked(p: ReflectParams, inputs: dict) -> dict:
+    """reflect_model of int64 inputs already known to be in range."""
+    r = _exact([inputs[k] for k in INPUT_FIELDS[:3]], [inputs[k] for k in INPUT_FIELDS[3:]])
+    a = np.maximum(np.maximum(np.abs(r[0]), np.abs(r[1])), np.abs(r[2]))
+    return _scaled(p, r, a)
+
+
+def _scaled(p: ReflectParams, r, a) -> dict:
     s = np.maximum(_bit_length(a) - p.keep_bits, 0)
-    out = {k: round_shift(ri, s).astype(np.int64) for k, ri in zip(("rx", "ry", "rz"), r,
-                                                                    strict=True)}
-    out["exp"] = s.astype(np.int64)
+    # s <= max_exp = 3w - (out_width - 2) <= 54 - 2: one 2**s for the three roundings
+    assert p.max_exp <= 62
+    pow2 = 1 << s
+    out = {k: round_shift_by(ri, s, pow2) for k, ri in zip(("rx", "ry", "rz"), r, strict=True)}
+    out["exp"] = s
     out["zero"] = (a == 0).astype(np.int64)
     return out
 

@@ -81,7 +81,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from model.formats import TEXCOORD, TEXEL_CHANNEL, Fixed, check_width, round_shift
+from model.formats import TEXCOORD, TEXEL_CHANNEL, Fixed, check_width, round_half_up
 
 __all__ = [
     "ALL_BILINEAR",
@@ -349,17 +349,52 @@ def texture_sampler_model(p: TextureSamplerParams, inputs: dict, state: dict,
     u = p.coord_format.check_codes(np.asarray(inputs["u"], dtype=np.int64), "u")
     v = p.coord_format.check_codes(np.asarray(inputs["v"], dtype=np.int64), "v")
     mat = check_material(inputs["material"])
+    prep = texture_sampler_prepare(p, state, image)
+    return _texture_sampler(p, u, v, mat, prep)
+
+
+def texture_sampler_prepare(p: TextureSamplerParams, state: dict, image) -> dict:
+    """The per-frame part of the model: state and image validated, each channel of the
+    image as one flat int64 array indexed by (j << nx) | i."""
     enable, bilinear = check_state(state)
     img = check_image(p, image)
+    return {"enable": enable, "bilinear": bilinear,
+            "channels": [np.ascontiguousarray(img[..., c]).reshape(-1) for c in range(3)]}
+
+
+def texture_sampler_unchecked(p: TextureSamplerParams, inputs: dict, prep: dict) -> dict:
+    """texture_sampler_model of int64 inputs already known to be in range, with the
+    frame's :func:`texture_sampler_prepare`; (u, v) are only looked at where the
+    material enables the texture (the others are NO_TEXTURE whatever they are)."""
+    mat = inputs["material"]
+    on = prep["enable"][mat] == 1
+    count = int(np.count_nonzero(on))
+    if count == on.size:
+        return _texture_sampler(p, inputs["u"], inputs["v"], mat, prep)
+    out = {name: np.full(on.shape, NO_TEXTURE, dtype=np.int64) for name in OUTPUTS}
+    if count:
+        sel = np.flatnonzero(on)
+        sub = _texture_sampler(p, inputs["u"][sel], inputs["v"][sel], mat[sel], prep)
+        for name in OUTPUTS:
+            out[name][sel] = sub[name]
+    return out
+
+
+def _texture_sampler(p: TextureSamplerParams, u, v, mat, prep: dict) -> dict:
+    enable, bilinear = prep["enable"], prep["bilinear"]
     i0, j0, fx, fy = footprint(p, u, v, bilinear[mat])
     i1 = (i0 + 1) & (p.map_width - 1)
     j1 = (j0 + 1) & (p.map_height - 1)
+    # flat texel addresses (j, i) of the four corners
+    row0, row1 = j0 << p.nx, j1 << p.nx
+    corners = (row0 | i0, row0 | i1, row1 | i0, row1 | i1)
     w = p.weight_bits
+    show = enable[mat] == 1
     out = {}
-    for c, name in enumerate(OUTPUTS):
-        ch = img[..., c]
-        s = bilinear_sum(ch[j0, i0], ch[j0, i1], ch[j1, i0], ch[j1, i1], fx, fy, w)
-        out[name] = np.where(enable[mat] == 1, round_shift(s, 2 * w), NO_TEXTURE)
+    for name, ch in zip(OUTPUTS, prep["channels"], strict=True):
+        s = bilinear_sum(*(ch.take(a) for a in corners), fx, fy, w)
+        # s >= 0 (weights and texels are): round_shift is half-up
+        out[name] = np.where(show, round_half_up(s, 2 * w), NO_TEXTURE)
     return out
 
 
