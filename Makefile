@@ -57,10 +57,10 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
 test: setup lint
-	$(RUN) $(PY) -m pytest -n $(JOBS) -q
+	$(RUN) $(PY) -m pytest -n $(JOBS) -q $(if $(SHARD),--shard $(SHARD))
 
 long: setup
-	$(RUN) $(PY) -m pytest -n $(JOBS) -q -m long
+	$(RUN) $(PY) -m pytest -n $(JOBS) -q -m long $(if $(SHARD),--shard $(SHARD))
 
 formal: setup
 	$(RUN) $(PY) -m tb.formal --long --out build/reports/formal.json
