@@ -1,9 +1,13 @@
-"""Bounded model checks of the datapath units (``tb/formal.py``), and of the harness.
+# amaranth: UnusedElaboratable=no
+# (test_state_ports_... builds components only to read their signatures)
+"""Bounded model checks of the datapath units, the pipeline stages and the whole
+pipeline (``tb/formal.py``, ``tb/formal_stages.py``), and of the harness.
 
-``make formal`` (``pytest -m "long or not long" tests/test_formal.py``) runs every
-check; the default suite runs the ones not marked ``long`` (the stream rules of every
-unit and the cheap invariants). Each check leaves its files, and a counterexample VCD if
-it fails, in ``build/formal/<check>/``.
+``make formal`` (``python -m tb.formal --long``) runs every check, as does
+``pytest -m "long or not long" tests/test_formal.py``; the default suite runs the ones
+not marked ``long`` (the stream rules of every unit and stage and the cheaper
+invariants). Each check leaves its files, and a counterexample VCD if it fails, in
+``build/formal/<check>/``.
 """
 
 import json
@@ -14,38 +18,88 @@ from amaranth.hdl import Module, Signal
 from amaranth.lib import wiring
 
 from tb.formal import (
-    CHECKS,
     CONTROL_ARGS,
     STREAM_RULES,
+    UNIT_CHECKS,
     BmcError,
     BmcFailure,
+    _main,
+    all_checks,
     check_bmc,
     fixed_latency,
     occupancy,
     ready_rule,
     reciprocal_flags,
     stall_rule,
+    state_inputs,
     unit_latency,
 )
+from tb.formal_stages import STAGES, Exposed, depth_test_with, fifo_never_full, side_order, stage
 from tb.units import UNITS, component
+
+#: Checks without a reachable cover, and the seeded-bug test that shows each can fail.
+SHOWN_TO_FAIL = {"visaplus.valid_held": "test_top_level_valid_held_reports_a_stage_bug"}
 
 
 @pytest.mark.parametrize("check", [
     pytest.param(c, id=c.name, marks=[pytest.mark.long] if c.long else [])
-    for c in CHECKS])
+    for c in all_checks()])
 def test_bmc(check):
     res = check.run()  # raises BmcFailure, naming the property and the VCD, on a failure
     assert res.passed and res.depth == check.depth
-    assert res.covers_reached, "every check covers an output it inspects"
+    # every check covers an output it inspects (or names the check that does, or is an
+    # induction whose guards lie beyond BMC and has a seeded bug it must report)
+    assert (res.covers_reached or check.covered_by in {c.name for c in all_checks()}
+            or check.name in SHOWN_TO_FAIL)
     assert res.proof == ("unbounded" if check.induction else "bounded")
 
 
 def test_every_unit_has_its_stream_rules_and_invariants():
     for unit in UNITS:
-        checks = [c for c in CHECKS if c.unit == unit and not c.long]
+        checks = [c for c in UNIT_CHECKS if c.unit == unit and not c.long]
         stream = {p for c in checks for p in c.properties if p in STREAM_RULES}
         assert stream == set(STREAM_RULES), unit
         assert any(not set(c.properties) <= set(STREAM_RULES) for c in checks), unit
+
+
+def test_every_stage_and_the_top_level_are_checked():
+    checks = all_checks()
+    assert len({c.name for c in checks}) == len(checks)
+    for name in (*STAGES, "fragment", "visaplus"):
+        fast = [c for c in checks if c.unit == name and not c.long]
+        assert fast, name
+    for name in STAGES:  # the fixed-latency stages: every rule of the stall pipeline
+        if name in ("rasterizer", "lighting"):
+            continue
+        props = {p for c in checks if c.unit == name and not c.long for p in c.properties}
+        assert set(STREAM_RULES) <= props, name
+
+
+def test_state_ports_are_held_and_memory_data_is_free():
+    from hdl.arctan import ArctanRom
+    from hdl.depth_framebuffer import DepthFramebuffer
+    from hdl.lighting import Lighting
+    from hdl.texture_sampler import TextureSampler
+
+    paths = {p[0] for p, _ in state_inputs(TextureSampler())}
+    assert paths == {"state"}  # not i, o, nor the banks' data
+    lighting = {p[0] for p, _ in state_inputs(Lighting())}
+    assert lighting == {"materials", "lights", "global_ambient", "mode"}
+    assert not state_inputs(ArctanRom())
+    assert not state_inputs(DepthFramebuffer())  # read data, write ports: no state
+
+
+def test_json_report(tmp_path):
+    out = tmp_path / "formal.json"
+    assert _main(["arctan.stall_rule", "arctan.range", "--out", str(out),
+                  "--dir", str(tmp_path)]) == 0
+    rows = {r["name"]: r for r in json.loads(out.read_text())["checks"]}
+    assert rows["arctan.stall_rule"]["proof"] == "induction"
+    assert rows["arctan.stall_rule"]["induction_k"] == 2
+    assert rows["arctan.range"]["proof"] == "bmc"
+    for r in rows.values():
+        assert r["status"] == "PASS" and r["unit"] == "arctan" and r["seconds"] > 0
+        assert r["depth"] > 0 and r["properties"]
 
 
 # --- the harness can fail: seeded bugs in wrappers around a real unit ------------------
@@ -160,3 +214,79 @@ def test_check_bmc_wrong_arguments(kwargs, message, tmp_path):
     with pytest.raises(ValueError, match=message):
         check_bmc(lambda: component("arctan"), (ready_rule,), depth, name="bad",
                   workdir=tmp_path, **args)
+
+
+# --- the stage properties can fail -------------------------------------------------
+
+def test_depth_test_needs_the_transparent_read_port(tmp_path):
+    """Against a depth buffer whose read port is not transparent for the write (the
+    plain read port), the second of two back-to-back fragments on one pixel is tested
+    against the stale depth: the property must find that."""
+    with pytest.raises(BmcFailure) as info:
+        check_bmc(lambda: stage("depth_framebuffer"), (depth_test_with(transparent=False),),
+                  8, name="seeded.depth_not_transparent", workdir=tmp_path, reset="low")
+    assert any("passed_==_depth" in f for f in info.value.result.failed)
+
+
+def test_shallow_side_fifo_is_reported(tmp_path):
+    """A FragmentStage whose side FIFO is shallower than its unit's pipeline (arctan,
+    latency 4, FIFO depth 2): the side data still leaves with its own fragment (a full
+    FIFO holds the input back), but then the FIFO stalls the input, which the lighting
+    stage's check rules out for its 64-deep FIFO."""
+    from amaranth.hdl import unsigned
+
+    from hdl.fragment import FragmentStage, layout_fields
+
+    def shallow():
+        unit = component("arctan")
+        frag = {**layout_fields(unit.input_layout), "x": unsigned(12)}
+        return Exposed(FragmentStage(unit, frag, fifo_depth=2), unit)
+
+    res = check_bmc(shallow, (side_order,), 10, name="seeded.shallow_fifo_order",
+                    workdir=tmp_path / "order", smtbmc_args=CONTROL_ARGS)
+    assert res.passed
+    with pytest.raises(BmcFailure) as info:
+        check_bmc(shallow, (fifo_never_full,), 10, name="seeded.shallow_fifo",
+                  workdir=tmp_path / "full", smtbmc_args=CONTROL_ARGS)
+    assert any("never_stalls" in f for f in info.value.result.failed)
+
+
+class ValidDropsWhenStalled(wiring.Component):
+    """A pipeline stage passed through, with one bug: its output valid drops after a
+    clock in which it was stalled."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        super().__init__(dict(inner.signature.members))
+
+    def elaborate(self, platform):
+        m = Module()
+        m.submodules.inner = s = self.inner
+        wiring.connect(m, wiring.flipped(self.i), s.i)
+        stalled = Signal()
+        m.d.sync += stalled.eq(s.o.valid & ~self.o.ready)
+        m.d.comb += [self.o.payload.eq(s.o.payload), s.o.ready.eq(self.o.ready),
+                     self.o.valid.eq(s.o.valid & ~stalled)]
+        return m
+
+
+@pytest.mark.long
+def test_top_level_valid_held_reports_a_stage_bug(tmp_path):
+    """visaplus.valid_held (2-induction on the whole pipeline) with the blend stage,
+    deep inside, dropping valid while stalled: no BMC of the base case can reach that
+    stall, so it is the induction that must fail, naming the blend stage's stream."""
+    import dataclasses
+
+    from tb.formal_stages import _core
+
+    def buggy():
+        core = _core()
+        core.stages["blend"] = ValidDropsWhenStalled(core.stages["blend"])
+        return core
+
+    check = next(c for c in all_checks() if c.name == "visaplus.valid_held")
+    with pytest.raises(BmcFailure) as info:
+        dataclasses.replace(check, name="seeded.top_valid_drops", make=buggy).run(tmp_path)
+    failed = info.value.result.failed
+    assert failed[0] == "induction_failed_at_k=2", failed
+    assert any("stall_rule[blend]" in f for f in failed), failed
