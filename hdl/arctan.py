@@ -2,16 +2,15 @@
 
 from amaranth.hdl import Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
-from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
-from hdl.pipeline import StallPipeline, dsp_mul
+from hdl.pipeline import StallPipeline
 from model.arctan import ArctanParams
 
 __all__ = ["ARCTAN_LATENCY", "ArctanRom", "arctan_stages"]
 
 #: Clocks from ``a`` to ``(y, clamped)`` in :func:`arctan_stages`.
-ARCTAN_LATENCY = 4
+ARCTAN_LATENCY = 5
 
 
 class ArctanRom(wiring.Component):
@@ -35,10 +34,12 @@ class ArctanRom(wiring.Component):
         most 0.615 ulp of 2**-14 at the defaults. Out-of-range input (|a| > 1.0) is
         saturation: ``y`` is +-1.0 with the sign of ``a`` and ``clamped`` is 1.
 
-    Latency 4 clocks (1: sign, magnitude and clamp; 2: ROM read; 3: multiply; 4: add,
-    round and sign); throughput one result per clock when ``o`` is not stalled.
+    Latency 5 clocks (1: sign, magnitude and clamp, and the ROM's address register;
+    2: ROM read; 3, 4: multiply, with its operand and product registers; 5: add, round
+    and sign, in one carry chain; one carry chain, multiply or read per stage, for a
+    200 MHz ECP5 target); throughput one result per clock when ``o`` is not stalled.
     Resources at the defaults: one 12x7 unsigned multiplier (d x t), one 129 x 31-bit ROM
-    (3,999 bits: c0 19 bits, d 12 bits), a 16-bit negator at each end, a 26-bit adder.
+    (3,999 bits: c0 19 bits, d 12 bits), a 16-bit negator, two 26-bit adders side by side.
     """
 
     latency = ARCTAN_LATENCY
@@ -59,7 +60,7 @@ class ArctanRom(wiring.Component):
 
     def elaborate(self, platform):
         m = Module()
-        pipe = StallPipeline(m, self.i, self.o, self.latency)
+        pipe = StallPipeline(m, self.i, self.o, self.latency, platform=platform)
         y, clamped = arctan_stages(m, pipe, self.i.payload.a, self.params)
         m.d.comb += [self.o.payload.y.eq(y), self.o.payload.clamped.eq(clamped)]
         return m
@@ -70,7 +71,9 @@ def arctan_stages(m, pipe: StallPipeline, a, p: ArctanParams, *, prefix="atan"):
 
     Takes ``a`` (signed, F + 2 bits) at stage 0 and returns the registered ``(y, clamped)``
     of stage ``ARCTAN_LATENCY``; the caller delays its side data by the same count with
-    ``pipe.delay``. The table is added as ``m.submodules[prefix + "_table"]``.
+    ``pipe.delay``. The table is ``pipe.rom(..., name=prefix + "_table")`` and the
+    product ``pipe.mul(..., name=prefix + "_prod4")``: ECP5 primitives when ``pipe`` was
+    built with an ECP5 platform (``hdl/ecp5.py``), otherwise their behavioural twins.
     """
     F, T, W = p.frac, p.t_bits, p.width
     if len(a) != W:
@@ -81,40 +84,52 @@ def arctan_stages(m, pipe: StallPipeline, a, p: ArctanParams, *, prefix="atan"):
 
     # 1: sign-magnitude; |a| of the most negative code is 2**(F+1), which still fits W
     # unsigned bits, so the W-bit magnitude never wraps. Beyond 1.0 it is clamped to 1.0.
+    # |a| > 1.0 is read from the bits of a (no carry chain beside the negation): a >= 0
+    # is over when a[F] and some lower bit are set, a < 0 (a = -2**(F+1) + a[:F+1]) when
+    # a[F] is clear.
     neg0 = a[-1]
     mag0 = Signal(unsigned(W), name=f"{prefix}_mag0")
     m.d.comb += mag0.eq(Mux(neg0, -a, a))
-    over0 = mag0 > p.one
-    u1 = reg(Mux(over0, p.one, mag0), "u1", unsigned(F + 1))  # in [0, 2**F]
+    over0 = Signal(name=f"{prefix}_over0")
+    m.d.comb += over0.eq(Mux(neg0, ~a[F], a[F] & (a[:F] != 0)))
+    u0 = Signal(unsigned(F + 1), name=f"{prefix}_u0")  # in [0, 2**F]
+    m.d.comb += u0.eq(Mux(over0, p.one, mag0))
+    u1 = reg(u0, "u1")
     neg1, clamped1 = reg(neg0, "neg1"), reg(over0, "clamped1")
-    # 2: ROM row idx = u >> T in [0, 2**K] (u = 1.0 reads row 2**K); the read port's own
-    # register is this stage
+    # 2: ROM row idx = u >> T in [0, 2**K] (u = 1.0 reads row 2**K): its address
+    # register is stage 1 (as u1), its data register stage 2 (pipe.rom: on ECP5 the
+    # block RAM's own output register)
     c0, d = p.table
-    table = Memory(
-        shape=data.StructLayout({"c0": unsigned(p.c0_bits), "d": unsigned(p.d_bits)}),
-        depth=p.rows,
-        init=[{"c0": int(x), "d": int(y)} for x, y in zip(c0, d, strict=True)])
-    m.submodules[f"{prefix}_table"] = table
-    rd = table.read_port(domain="sync")
-    m.d.comb += [rd.addr.eq(u1[T:]), rd.en.eq(pipe.en)]
+    tab2 = pipe.rom([int(x) | int(y) << p.c0_bits for x, y in zip(c0, d, strict=True)],
+                    u0[T:], name=f"{prefix}_table",
+                    shape=data.StructLayout({"c0": unsigned(p.c0_bits),
+                                             "d": unsigned(p.d_bits)}))
     neg2, clamped2 = reg(neg1, "neg2"), reg(clamped1, "clamped2")
-    # 3: d * t, (G-K+1) x T bits unsigned -> G-K+1+T bits; at T = 0 (K = F) there is no
-    # position inside a segment and no multiplier
+    # 3, 4: d * t, (G-K+1) x T bits unsigned -> G-K+1+T bits: the operand registers at
+    # 3, the product at 4 (pipe.mul: on ECP5 the DSP's own); at T = 0 (K = F) there is
+    # no position inside a segment and no multiplier.
+    # Beside it, c0 * 2**T plus half an output ulp (for the rounding of stage 5), and
+    # that minus one output ulp (for the negation).
+    R = p.round_bits
     if T:
         t2 = reg(u1[:T], "t2")
-        prod3 = reg(dsp_mul(rd.data.d, t2), "prod3")
+        prod4 = pipe.mul(tab2.d, t2, name=f"{prefix}_prod4")
     else:
-        prod3 = 0
-    c0_3 = reg(rd.data.c0, "c0_3")
-    neg3, clamped3 = reg(neg2, "neg3"), reg(clamped2, "clamped3")
-    # 4: f = c0 * 2**T + d * t at G+T fraction bits, exact; it is at most 1.0 = 2**(G+T)
+        prod4 = 0
+    half = (1 << (R - 1)) if R else 0
+    c0h3 = reg((tab2.c0 << T) + half, "c0h3", unsigned(p.table_frac + T + 1))
+    c0h4 = reg(c0h3, "c0h4")
+    c0m4 = reg(c0h3 - (1 << R), "c0m4", signed(p.table_frac + T + 2))
+    neg4 = pipe.delay(neg2, 2, name=f"{prefix}_neg")
+    clamped4 = pipe.delay(clamped2, 2, name=f"{prefix}_clamped")
+    # 5: f = c0 * 2**T + d * t at G+T fraction bits, exact; it is at most 1.0 = 2**(G+T)
     # (the interpolation stays between two samples), G+T+1 bits. Round half up (the
     # magnitude is >= 0, so that is ties away from zero) by R = G+T-F bits to F+1 bits,
-    # then apply the sign: -y(a) == y(-a) exactly.
-    R = p.round_bits
-    s = Signal(unsigned(p.table_frac + T + 1), name=f"{prefix}_s")
-    m.d.comb += s.eq((c0_3 << T) + prod3)
+    # r = (f + half) >> R, then apply the sign: -y(a) == y(-a) exactly. The negation is
+    # -r = ~(r - 1) = ~((f + half - 2**R) >> R), a carry chain beside that of r: the
+    # sign picks.
     r = Signal(unsigned(F + 1), name=f"{prefix}_r")  # in [0, 2**F]
-    m.d.comb += r.eq((s + (1 << (R - 1))) >> R if R else s)
-    y = Mux(neg3, -r, r)  # signed F+2 bits, in [-2**F, 2**F]
-    return reg(y, "y4", signed(W)), reg(clamped3, "clamped4")
+    m.d.comb += r.eq((c0h4 + prod4) >> R)
+    nr = Signal(signed(W), name=f"{prefix}_nr")  # -r, in [-2**F, 0]
+    m.d.comb += nr.eq(~((c0m4 + prod4) >> R))
+    return reg(Mux(neg4, nr, r), "y5", signed(W)), reg(clamped4, "clamped5")

@@ -1,17 +1,18 @@
 """Cube-face selector and index divider: face and (sc/|ma|, tc/|ma|) of a direction."""
 
-from amaranth.hdl import Module, Mux, Signal, signed, unsigned
+from amaranth.hdl import Cat, Const, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
-from hdl.pipeline import StallPipeline, dsp_mul
+from hdl.pipeline import StallPipeline
 from hdl.reciprocal import RECIPROCAL_LATENCY, reciprocal_stages
 from model.cube_face import FACE_TABLE, CubeFaceParams
 
 __all__ = ["CUBE_FACE_LATENCY", "CubeFaceSelector"]
 
-#: Clocks from (vx, vy, vz) to (face, s, t, zero): select, divider, multiply, round.
-CUBE_FACE_LATENCY = 1 + RECIPROCAL_LATENCY + 1 + 1
+#: Clocks from (vx, vy, vz) to (face, s, t, zero): magnitudes, compare, select, divider,
+#: multiply (operand and product registers), shift in two steps, round.
+CUBE_FACE_LATENCY = 3 + RECIPROCAL_LATENCY + 2 + 3
 
 
 class CubeFaceSelector(wiring.Component):
@@ -42,9 +43,12 @@ class CubeFaceSelector(wiring.Component):
         [-1.0, 1.0] (codes [-2**C, 2**C]); ``zero`` set only for the zero vector, which
         gives face +Z and s = t = 0.
 
-    Latency ``CUBE_FACE_LATENCY`` = 9 clocks: 1 abs/compare/select, 6 reciprocal of
-    |ma|, 1 multiply, 1 shift/round/clamp/sign. Throughput one vector per clock when
-    ``o`` is not stalled. Every input code is legal; a coordinate whose rounded
+    Latency ``CUBE_FACE_LATENCY`` = 14 clocks (one carry chain, multiply or shift per
+    stage, for a 200 MHz ECP5 target): 1 magnitudes, 2 compare, 3 select, 4-9 reciprocal
+    of |ma|, 10-11 multiply (``pipe.mul``: operand and product registers, on ECP5 the
+    DSP's own), 12 shift by a multiple of 4, 13 the rest of the shift and the clamp
+    test, 14 round/clamp/sign. Throughput one vector per clock when ``o`` is
+    not stalled. Every input code is legal; a coordinate whose rounded
     magnitude exceeds 1.0 (the reciprocal a little high) saturates to 1.0.
 
     Resources at the defaults: three multipliers, the reciprocal's 14x8 and two 18x18
@@ -78,68 +82,97 @@ class CubeFaceSelector(wiring.Component):
         m = Module()
         p = self.params
         w, C, F = p.in_width, p.coord_frac, p.recip_frac
-        pipe = StallPipeline(m, self.i, self.o, self.latency)
+        pipe = StallPipeline(m, self.i, self.o, self.latency, platform=platform)
         v = [self.i.payload.vx, self.i.payload.vy, self.i.payload.vz]
 
-        # 1: magnitudes, major axis, face, minors and their output signs.
-        # |v| of a signed w-bit v fits w bits unsigned: |-2**(w-1)| = 2**(w-1).
-        mag = []
+        # 1: magnitudes and signs. |v| of a signed w-bit v fits w bits unsigned:
+        # |-2**(w-1)| = 2**(w-1).
+        mag, sign = [], []
         for name, c in zip("xyz", v, strict=True):
             a = Signal(unsigned(w), name=f"abs_{name}")
             m.d.comb += a.eq(Mux(c < 0, -c, c))  # -c is w+1 bits; its low w bits are |c|
-            mag.append(a)
+            mag.append(pipe.reg(a, name=f"abs_{name}1"))
+            sign.append(pipe.reg(c[-1], name=f"sign_{name}1"))
+
+        # 2: the comparisons of the magnitudes; 3: major axis, face, minors and their
+        # output signs, picked by them.
         ax, ay, az = mag
-        z_wins = (az >= ay) & (az >= ax)  # ties: z over y over x
-        y_wins = ~z_wins & (ay >= ax)
-        face = Signal(unsigned(3), name="face0")
-        ma, ms, mt = (Signal(unsigned(w), name=n) for n in ("ma0", "ms0", "mt0"))
-        s_neg, t_neg = Signal(name="s_neg0"), Signal(name="t_neg0")
+        z_wins = pipe.reg((az >= ay) & (az >= ax), name="z_wins2")  # ties: z over y over x
+        y_wins = pipe.reg((az < ay) | (az < ax), name="not_z2") & pipe.reg(ay >= ax,
+                                                                           name="y_ge_x2")
+        mag = [pipe.reg(a, name=f"abs_{n}2") for n, a in zip("xyz", mag, strict=True)]
+        sign = [pipe.reg(g, name=f"sign_{n}2") for n, g in zip("xyz", sign, strict=True)]
+        face = Signal(unsigned(3), name="face2")
+        ma, ms, mt = (Signal(unsigned(w), name=n) for n in ("ma2", "ms2", "mt2"))
+        s_neg, t_neg = Signal(name="s_neg2"), Signal(name="t_neg2")
         for code, (major, s_axis, s_flip, t_axis, t_flip) in enumerate(FACE_TABLE):
             axis_wins = (z_wins, y_wins, ~z_wins & ~y_wins)[2 - major]
-            is_neg = v[major][-1] if code & 1 else ~v[major][-1]
+            is_neg = sign[major] if code & 1 else ~sign[major]
             with m.If(axis_wins & is_neg):
                 m.d.comb += [
                     face.eq(code), ma.eq(mag[major]), ms.eq(mag[s_axis]), mt.eq(mag[t_axis]),
                     # sign of sc = sign of the component, flipped where the table negates
-                    s_neg.eq(v[s_axis][-1] ^ s_flip), t_neg.eq(v[t_axis][-1] ^ t_flip),
+                    s_neg.eq(sign[s_axis] ^ s_flip), t_neg.eq(sign[t_axis] ^ t_flip),
                 ]
-        face1, ma1 = pipe.reg(face, name="face1"), pipe.reg(ma, name="ma1")
-        ms1, mt1 = pipe.reg(ms, name="ms1"), pipe.reg(mt, name="mt1")
-        s_neg1, t_neg1 = pipe.reg(s_neg, name="s_neg1"), pipe.reg(t_neg, name="t_neg1")
+        face3, ma3 = pipe.reg(face, name="face3"), pipe.reg(ma, name="ma3")
+        ms3, mt3 = pipe.reg(ms, name="ms3"), pipe.reg(mt, name="mt3")
+        s_neg3, t_neg3 = pipe.reg(s_neg, name="s_neg3"), pipe.reg(t_neg, name="t_neg3")
 
-        # 2-7: 1/|ma| ~= mant * 2**-F * 2**-shift; the side data waits alongside.
-        mant7, shift7, zero7 = reciprocal_stages(m, pipe, ma1, p.recip, prefix="recip")
-        face7 = pipe.delay(face1, RECIPROCAL_LATENCY, name="face")
-        ms7 = pipe.delay(ms1, RECIPROCAL_LATENCY, name="ms")
-        mt7 = pipe.delay(mt1, RECIPROCAL_LATENCY, name="mt")
-        s_neg7 = pipe.delay(s_neg1, RECIPROCAL_LATENCY, name="s_neg")
-        t_neg7 = pipe.delay(t_neg1, RECIPROCAL_LATENCY, name="t_neg")
+        # 4-9: 1/|ma| ~= mant * 2**-F * 2**-shift; the side data waits alongside.
+        R = RECIPROCAL_LATENCY
+        mant9, shift9, zero9 = reciprocal_stages(m, pipe, ma3, p.recip, prefix="recip")
+        face9 = pipe.delay(face3, R, name="face")
+        ms9 = pipe.delay(ms3, R, name="ms")
+        mt9 = pipe.delay(mt3, R, name="mt")
+        s_neg9 = pipe.delay(s_neg3, R, name="s_neg")
+        t_neg9 = pipe.delay(t_neg3, R, name="t_neg")
 
-        # 8: |minor| * mant, w x (F+1) bits unsigned -> w + F + 1 bits (18x18 -> 36).
-        prod_s8 = pipe.reg(dsp_mul(ms7, mant7), name="prod_s8")
-        prod_t8 = pipe.reg(dsp_mul(mt7, mant7), name="prod_t8")
+        # 10, 11: |minor| * mant, w x (F+1) bits unsigned -> w + F + 1 bits (18x18 -> 36):
+        # the operand registers at 10, the product at 11 (pipe.mul: on ECP5 the DSP's own).
+        prod_s11 = pipe.mul(ms9, mant9, name="prod_s11")
+        prod_t11 = pipe.mul(mt9, mant9, name="prod_t11")
         # Rounding shift k = F + shift - C >= F - C >= 1 (shift >= 0, F >= C + 1): keep
         # k - 1, in [F - C - 1, F - C - 1 + w], so round = ((prod >> (k - 1)) + 1) >> 1.
-        k_minus_1 = pipe.reg(shift7 + (F - C - 1), name="k_minus_1_8",
-                             shape=range(F - C + w))
-        face8, zero8 = pipe.reg(face7, name="face8"), pipe.reg(zero7, name="zero8")
-        s_neg8, t_neg8 = pipe.reg(s_neg7, name="s_neg8"), pipe.reg(t_neg7, name="t_neg8")
+        k_minus_1_10 = pipe.reg(shift9 + (F - C - 1), name="k_minus_1_10",
+                                shape=range(F - C + w))
+        k_minus_1 = pipe.reg(k_minus_1_10, name="k_minus_1_11")
+        face11 = pipe.delay(face9, 2, name="face_p")
+        zero11 = pipe.delay(zero9, 2, name="zero_p")
+        s_neg11 = pipe.delay(s_neg9, 2, name="s_neg_p")
+        t_neg11 = pipe.delay(t_neg9, 2, name="t_neg_p")
 
-        # 9: round to nearest (ties away: magnitudes), clamp to 1.0, then the sign, so
-        # rounding is symmetric. A zero vector has zero minors: products and s, t are 0.
+        # 12: the product shifted by the multiple of 4 in k - 1 (the DSP's outputs feed
+        # one short multiplexer);
+        # 13: x = prod >> (k - 1), the rest of the shift (0..3), and the clamp,
+        # x > 2**(C+1), i.e. (x + 1) >> 1 > 1.0 (no carry chain); only the low C + 3
+        # bits of x are kept (what the rounding keeps depends on nothing above);
+        # 14: round to nearest (ties away: magnitudes), clamp to 1.0, then the sign, so
+        # rounding is symmetric: |s| = min((x + 1) >> 1, 1.0); (x + 1) >> 1 and its
+        # negation ~((x - 1) >> 1) side by side, the sign and the clamp pick.
+        # A zero vector has zero minors: s, t are 0.
         one = 1 << C
+        coarse = Cat(Const(0, 2), k_minus_1[2:])
+        fine12 = pipe.reg(k_minus_1[:2], name="fine12")
 
         def coordinate(prod, neg, name):
-            half_up = Signal(unsigned(len(prod) + 1), name=f"{name}_half_up")
-            m.d.comb += half_up.eq((prod >> k_minus_1) + 1)
-            rounded = half_up >> 1  # an exact value is <= 1.0; the clamp is saturation
-            mag_c = Signal(unsigned(C + 1), name=f"{name}_mag")
-            m.d.comb += mag_c.eq(Mux(rounded > one, one, rounded))
-            return pipe.reg(Mux(neg, -mag_c, mag_c), name=f"{name}9", shape=signed(C + 2))
+            c12 = pipe.reg(prod >> coarse, name=f"{name}_c12", shape=unsigned(len(prod)))
+            x = Signal(unsigned(len(prod)), name=f"{name}_x12")
+            m.d.comb += x.eq(c12 >> fine12)
+            hi, lo = x[C + 1:], x[:C + 1]
+            clamp13 = pipe.reg((hi[1:] != 0) | (hi[0] & (lo != 0)), name=f"{name}_clamp13")
+            x13 = pipe.reg(x[:C + 3], name=f"{name}_x13")
+            neg13 = pipe.delay(neg, 2, name=f"{name}_neg")
+            pos = Signal(unsigned(C + 1), name=f"{name}_pos")
+            m.d.comb += pos.eq((x13[:C + 2] + 1) >> 1)
+            negv = Signal(signed(C + 2), name=f"{name}_negv")
+            m.d.comb += negv.eq(~((x13 - 1) >> 1))
+            out = Mux(clamp13, Mux(neg13, -one, one), Mux(neg13, negv, pos))
+            return pipe.reg(out, name=f"{name}14", shape=signed(C + 2))
 
-        s9 = coordinate(prod_s8, s_neg8, "s")
-        t9 = coordinate(prod_t8, t_neg8, "t")
-        face9, zero9 = pipe.reg(face8, name="face9"), pipe.reg(zero8, name="zero9")
-        m.d.comb += [self.o.payload.face.eq(face9), self.o.payload.s.eq(s9),
-                     self.o.payload.t.eq(t9), self.o.payload.zero.eq(zero9)]
+        s14 = coordinate(prod_s11, s_neg11, "s")
+        t14 = coordinate(prod_t11, t_neg11, "t")
+        face14 = pipe.delay(face11, 3, name="face_r")
+        zero14 = pipe.delay(zero11, 3, name="zero_r")
+        m.d.comb += [self.o.payload.face.eq(face14), self.o.payload.s.eq(s14),
+                     self.o.payload.t.eq(t14), self.o.payload.zero.eq(zero14)]
         return m

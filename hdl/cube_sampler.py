@@ -18,7 +18,7 @@ from model.cube_sampler import BLACK, CubeSamplerParams
 
 __all__ = ["CUBE_SAMPLER_LATENCY", "CubeSampler", "cube_coordinate"]
 
-#: Clocks from the direction to the colour: face selector 9, arctan 4, 1 coordinate,
+#: Clocks from the direction to the colour: face selector 14, arctan 5, 1 coordinate,
 #: then the filter (5).
 CUBE_SAMPLER_LATENCY = CUBE_FACE_LATENCY + ARCTAN_LATENCY + 1 + FILTER_STAGES
 
@@ -97,17 +97,18 @@ class CubeSampler(wiring.Component):
         Cat(i >> 1, j >> 1, f), depth 6 (S/2)**2; word r | g << 8 | b << 16
         (``model.cube_sampler.cube_banks``). ``en`` is the pipeline enable.
 
-    Latency 19 clocks: 1-9 the cube-face selector, 10-13 the arctan ROMs (s and t),
-    14 texel coordinate, 15 bank read, 16 x products, 17 x sums, 18 y products, 19 y sums,
+    Latency 25 clocks: 1-14 the cube-face selector, 15-19 the arctan ROMs (s and t),
+    20 texel coordinate, 21 bank read, 22 x products, 23 x sums, 24 y products, 25 y sums,
     rounding, black for zero or disabled. Throughput one direction per clock when ``o``
-    is not stalled.
+    is not stalled. (The stage numbers in the code's signal names are those from before
+    the face selector and the arctan ROM were pipelined for ECP5: 9 and 4 stages.)
 
     The cube-face selector is instantiated whole (``hdl/cube_face.py`` has no
     ``*_stages`` function) and kept in lock step with this unit's pipeline: its
     ``i.valid`` is tied high and its ``o.ready`` is this unit's enable ``en``. Its own
-    enable is ``~o.valid | o.ready``: for its first 9 clocks after reset it is 1 (its
+    enable is ``~o.valid | o.ready``: for its first 14 clocks after reset it is 1 (its
     ``o.valid`` is still 0), and so is ``en`` (this unit's output cannot be valid before
-    19 clocks); from then on its ``o.valid`` stays 1 and its enable is ``en``. So every
+    25 clocks); from then on its ``o.valid`` stays 1 and its enable is ``en``. So every
     stage of it advances exactly with this unit's stages, and its ``i.ready`` is unused.
 
     Resources at the defaults: 14 multipliers: the face selector's three (14x8, two
@@ -143,7 +144,7 @@ class CubeSampler(wiring.Component):
         pay = self.i.payload
         mat = self.state[pay.material]
 
-        # 1-9: face and (s, t) = (sc, tc)/|ma|, in lock step (see the class docstring)
+        # 1-14: face and (s, t) = (sc, tc)/|ma|, in lock step (see the class docstring)
         m.submodules.face = cf = CubeFaceSelector(in_width=p.in_width,
                                                   coord_frac=p.coord_frac)
         m.d.comb += [cf.i.valid.eq(1), cf.o.ready.eq(pipe.en)]
@@ -151,7 +152,7 @@ class CubeSampler(wiring.Component):
             m.d.comb += getattr(cf.i.payload, axis).eq(getattr(pay, name))
         stage9 = CUBE_FACE_LATENCY
 
-        # 10-13: a' = (4/pi) atan(a) of both coordinates
+        # 15-19: a' = (4/pi) atan(a) of both coordinates
         sa13, _ = arctan_stages(m, pipe, cf.o.payload.s, p.atan, prefix="atan_s")
         ta13, _ = arctan_stages(m, pipe, cf.o.payload.t, p.atan, prefix="atan_t")
         face13 = pipe.delay(cf.o.payload.face, ARCTAN_LATENCY, name="face")
@@ -159,7 +160,7 @@ class CubeSampler(wiring.Component):
         stage13 = stage9 + ARCTAN_LATENCY
         bilinear13 = pipe.delay(mat.bilinear, stage13, name="bilinear")
 
-        # 14: texel coordinates on the face, clamped to its edges
+        # 20: texel coordinates on the face, clamped to its edges
         iu, fu = cube_coordinate(m, sa13, frac=p.coord_frac, size_bits=p.size_bits,
                                  weight_bits=W, bilinear=bilinear13, name="s")
         jv, fv = cube_coordinate(m, ta13, frac=p.coord_frac, size_bits=p.size_bits,
@@ -168,8 +169,8 @@ class CubeSampler(wiring.Component):
         fx14, fy14 = pipe.reg(fu, name="fx14"), pipe.reg(fv, name="fy14")
         face14 = pipe.reg(face13, name="face14")
 
-        # 15-18: read (faces stacked: the face is the top address bits) and filter;
-        # 19: round (S >= 0: half up is ties away from zero), black for zero/disabled
+        # 21-24: read (faces stacked: the face is the top address bits) and filter;
+        # 25: round (S >= 0: half up is ties away from zero), black for zero/disabled
         sums = bilinear_fetch(m, pipe, self.banks, i14, j14, fx14, fy14, nx=p.size_bits,
                               ny=p.size_bits, weight_bits=W, high=face14,
                               channels=[(0, False), (8, False), (16, False)], prefix="filt")

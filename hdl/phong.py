@@ -1,11 +1,10 @@
 """DirectPhong approximator: y = x**n as 2**-(n * -log2(x)), two segment tables."""
 
-from amaranth.hdl import Cat, Module, Mux, Signal, unsigned
+from amaranth.hdl import Cat, Const, Module, Mux, Signal, unsigned
 from amaranth.lib import data, stream, wiring
-from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
-from hdl.pipeline import StallPipeline, dsp_mul
+from hdl.pipeline import StallPipeline
 from hdl.reciprocal import leading_zeros
 from model.phong import PhongParams
 
@@ -49,27 +48,34 @@ class DirectPhong(wiring.Component):
         gives 0, x = 1.0 gives 1.0.
 
     Latency 13 clocks; throughput one result per clock when ``o`` is not stalled. No
-    stage holds more than one multiply or one wide add or barrel shift:
+    stage holds more than one multiply or one wide add or barrel shift (for a 200 MHz
+    ECP5 target; ``pipe.mul`` products and ``pipe.rom`` tables are, on ECP5, DSPs and
+    block RAMs with their own registers, ``hdl/ecp5.py``):
 
-    1. saturate x and n (compares), special-case flags, leading zeros of x;
-    2. normalise x (barrel shift left);
-    3. read the log ROM (its read port's register);
-    4. multiply c1 x dx;
-    5. g = c0 * 2**DL - c1 * dx, rounded to LF bits (one subtract, a constant shift);
-    6. L = lz + g (the integer part of L is a narrow add of g's carry);
+    1. saturate x and n (compares), special-case flags, leading zeros of x, and x
+       shifted by their multiple of 8;
+    2. normalise x (the shift by lz % 8), the log ROM's address register;
+    3. the log ROM's data register;
+    4. c1 and dx in the multiplier's operand registers;
+    5. the product c1 x dx; lz and lz + 1;
+    6. g = c0 * 2**DL - c1 * dx, rounded to LF bits (one subtract, a constant shift),
+       L = lz + g (g's carry picks lz + 1): into the operand registers of 7's products;
     7. n x L_hi and n x L_lo (two multipliers side by side);
-    8. P = (n L_hi << lo) + n L_lo (one wide add);
-    9. read the 2**-f ROM, int(P) > Y (compare beside it);
-    10. multiply d1 x dx;
-    11. T = d0 * 2**DE - d1 * dx (one wide subtract);
-    12. T >> int(P) (barrel shift right), keeping one bit below y's ulp; special cases;
-    13. round half up (one increment).
+    8. P = (n L_hi << lo) + n L_lo (one wide add), the 2**-f ROM's address register;
+    9. the 2**-f ROM's data register, int(P) > Y (compare beside it);
+    10. d1 and dx in the multiplier's operand registers; d0 * 2**DE plus the rounding
+        half 2**(c + int(P)), c = GE + DE - Y - 1;
+    11. the product d1 x dx;
+    12. T + half = d0 * 2**DE + half - d1 * dx (one wide subtract);
+    13. y = (T + half) >> (c + int(P) + 1) (barrel shift right: the rounding half up of
+        T >> (c + int(P)) in one), special cases.
 
     Resources at the defaults: four unsigned multipliers, 18x6 (log slope), 12x13 and
     12x13 (n x the two limbs of L), 12x18 (2**-f slope); two ROMs, 256 x 44 bits (c0 26,
     c1 18) and 256 x 33 bits (d0 21, d1 12), 19,712 bits; a 15-bit leading-zero counter,
-    a 15-bit left shifter, a 17-bit right shifter; a 32-bit subtractor (g), a 38-bit
-    adder (P), a 39-bit subtractor (T).
+    a 15-bit left shifter (by 8 and by 0..7), an 18-bit right shifter; a 32-bit
+    subtractor (g), a 38-bit adder (P), a 40-bit adder (d0 plus the half) and a 40-bit
+    subtractor (T + half).
     """
 
     latency = PHONG_LATENCY
@@ -96,7 +102,7 @@ class DirectPhong(wiring.Component):
 
     def elaborate(self, platform):
         m = Module()
-        pipe = StallPipeline(m, self.i, self.o, self.latency)
+        pipe = StallPipeline(m, self.i, self.o, self.latency, platform=platform)
         y, clamped = phong_stages(m, pipe, self.i.payload.x, self.i.payload.n, self.params)
         m.d.comb += [self.o.payload.y.eq(y), self.o.payload.clamped.eq(clamped)]
         return m
@@ -107,8 +113,10 @@ def phong_stages(m, pipe: StallPipeline, x, n, p: PhongParams, *, prefix="phong"
 
     Takes ``x`` (X + 1 bits) and ``n`` (N + 8 bits) at stage 0 and returns the registered
     ``(y, clamped)`` of stage ``PHONG_LATENCY``; the caller delays its side data by the
-    same count with ``pipe.delay``. The tables are added as
-    ``m.submodules[prefix + "_log_table"]`` and ``m.submodules[prefix + "_exp_table"]``.
+    same count with ``pipe.delay``. The tables are ``pipe.rom(..., name=prefix +
+    "_log_table")`` and ``pipe.rom(..., name=prefix + "_exp_table")``, the products
+    ``pipe.mul``: ECP5 primitives when ``pipe`` was built with an ECP5 platform
+    (``hdl/ecp5.py``), otherwise their behavioural twins.
     """
     X, Y, LF = p.x_frac, p.y_frac, p.l_frac
     DL, DE = p.log_dx_bits, p.exp_dx_bits
@@ -125,73 +133,93 @@ def phong_stages(m, pipe: StallPipeline, x, n, p: PhongParams, *, prefix="phong"
 
     # 1: saturation and the special cases. x >= 1.0 is its top bit (the code has X+1
     # bits); below that the X low bits are the whole value, normalised from stage 2 on.
+    # Beside the leading-zero count, x shifted by its multiple of 8 (from which 8-bit
+    # groups are zero), so that stage 2 only shifts by lz % 8
     x_ge_one = x[X]
     n_over = n > p.n_max
-    xl1 = reg(x[:X], "xl1")
-    lz1 = reg(leading_zeros(m, x[:X], name=f"{prefix}_lz0"), "lz1")  # X for x = 0
+    xl = x[:X]
+    lz1 = reg(leading_zeros(m, xl, name=f"{prefix}_lz0"), "lz1")  # X for x = 0
+    coarse = Signal(X, name=f"{prefix}_coarse0")
+    m.d.comb += coarse.eq(0)
+    tops = list(range(X, 0, -8))
+    for k in range(len(tops) - 1, -1, -1):  # later assignments win: the highest group
+        with m.If(xl[max(tops[k] - 8, 0):tops[k]] != 0):
+            m.d.comb += coarse.eq(xl << (8 * k))
+    xc1 = reg(coarse, "xc1")
     n1 = reg(Mux(n_over, p.n_max, n), "n1", unsigned(p.n_width))
     one1 = reg((n == 0) | x_ge_one, "one1")
     zero1 = reg((x == 0) & (n != 0), "zero1")
     clamped1 = reg((x > p.x_one) | n_over, "clamped1")
     # 2: x << lz has its leading one at bit X-1; the X-1 bits below are the mantissa's
     # fraction f (x = 0 gives f = 0, its result is the special case)
-    f2 = reg((xl1 << lz1)[:p.mant_frac], "f2")
-    # 3: log ROM row = top KL bits of f; the read port's register is this stage
+    fn = Signal(p.mant_frac, name=f"{prefix}_fn")
+    m.d.comb += fn.eq((xc1 << lz1[:3])[:p.mant_frac])
+    f2 = reg(fn, "f2")
+    # 3: log ROM row = top KL bits of f: the address register is stage 2 (as f2), the
+    # data register stage 3 (pipe.rom: on ECP5 the block RAM's output register)
     c0, c1, d0, d1 = p.tables
-    log_rom = Memory(
-        shape=data.StructLayout({"c0": unsigned(p.c0_bits), "c1": unsigned(p.c1_bits)}),
-        depth=len(c0),
-        init=[{"c0": int(a), "c1": int(b)} for a, b in zip(c0, c1, strict=True)])
-    m.submodules[f"{prefix}_log_table"] = log_rom
-    lrd = log_rom.read_port(domain="sync")
-    m.d.comb += [lrd.addr.eq(f2[DL:]), lrd.en.eq(pipe.en)]
+    log3 = pipe.rom([int(a) | int(b) << p.c0_bits for a, b in zip(c0, c1, strict=True)],
+                    fn[DL:], name=f"{prefix}_log_table",
+                    shape=data.StructLayout({"c0": unsigned(p.c0_bits),
+                                             "c1": unsigned(p.c1_bits)}))
     dx3 = reg(f2[:DL], "dx3")
-    # 4: c1 * dx, (GL-KL+1) x DL bits unsigned
-    prod4 = reg(dsp_mul(lrd.data.c1, dx3), "prod4")
-    c0_4 = reg(lrd.data.c0, "c0_4")
-    # 5: g at GL+DL fraction bits is c0 * 2**DL - c1 * dx >= 0 (the table checks the
+    # 4, 5: c1 * dx, (GL-KL+1) x DL bits unsigned: operand registers at 4, the product
+    # at 5 (pipe.mul: on ECP5 the DSP's own); beside it lz and lz + 1, for stage 6
+    prod5 = pipe.mul(log3.c1, dx3, name=f"{prefix}_prod5")
+    c0_5 = delay(log3.c0, 2, "c0")
+    lz4 = delay(lz1, 3, "lz")
+    lz5 = reg(lz4, "lz5")
+    lzp5 = reg(lz4 + 1, "lzp5", unsigned(len(lz4)))
+    # 6: g at GL+DL fraction bits is c0 * 2**DL - c1 * dx >= 0 (the table checks the
     # last row's last position), GL+DL+1 bits; c0 carries half an L ulp, so dropping
     # the DL + GL - LF low bits rounds to nearest. g <= 1.0 + 1/2 ulp: LF+1 bits.
-    diff5 = Signal(unsigned(p.c0_bits + DL), name=f"{prefix}_diff5")
-    m.d.comb += diff5.eq((c0_4 << DL) - prod4)
-    g5 = reg(diff5[p.g_shift:p.g_shift + LF + 1], "g5")
-    # 6: L = lz + g in UQ(LI).LF; g's bit LF (g = 1.0, at x a power of two) carries into
-    # the integer part, a narrow add: lz + 1 <= X fits LI = bit_length(X) bits
-    lz5 = delay(lz1, 4, "lz")
-    L6 = reg(Cat(g5[:LF], lz5 + g5[LF]), "L6", unsigned(p.l_width))
+    # L = lz + g in UQ(LI).LF; g's bit LF (g = 1.0, at x a power of two) carries into
+    # the integer part, which picks lz + 1 over lz (lz + 1 <= X fits LI =
+    # bit_length(X) bits). L is not registered in the fabric: its register is the
+    # operand register of stage 7's products (on ECP5 the DSPs' own).
+    diff6 = Signal(unsigned(p.c0_bits + DL), name=f"{prefix}_diff6")
+    m.d.comb += diff6.eq((c0_5 << DL) - prod5)
+    g6 = diff6[p.g_shift:p.g_shift + LF + 1]
+    L6 = Signal(unsigned(p.l_width), name=f"{prefix}_L6")
+    m.d.comb += L6.eq(Cat(g6[:LF], Mux(g6[LF], lzp5, lz5)))
     # 7: n * L exactly, as two limbs of L side by side (each operand <= 18 bits):
-    # (8+N) x hi and (8+N) x lo bits unsigned
+    # (8+N) x hi and (8+N) x lo bits unsigned; the operand registers are stage 6
     lo = p.limb_lo_bits
-    n6 = delay(n1, 5, "n")
-    ph7 = reg(dsp_mul(n6, L6[lo:]), "ph7")
-    pl7 = reg(dsp_mul(n6, L6[:lo]), "pl7")
+    n5 = delay(n1, 4, "n")
+    ph7 = pipe.mul(n5, L6[lo:], name=f"{prefix}_ph7")
+    pl7 = pipe.mul(n5, L6[:lo], name=f"{prefix}_pl7")
     # 8: P = n L in UQ12.(N+LF), exact: n L < 2**(8+N) 2**LW, so (8+N)+LW bits
-    P8 = reg((ph7 << lo) + pl7, "P8", unsigned(p.p_width))
-    # 9: 2**-f ROM row = top KE bits of frac(P); int(P) > Y makes the result 0
-    d_rom = Memory(
-        shape=data.StructLayout({"d0": unsigned(p.d0_bits), "d1": unsigned(p.d1_bits)}),
-        depth=len(d0),
-        init=[{"d0": int(a), "d1": int(b)} for a, b in zip(d0, d1, strict=True)])
-    m.submodules[f"{prefix}_exp_table"] = d_rom
-    erd = d_rom.read_port(domain="sync")
+    P = Signal(unsigned(p.p_width), name=f"{prefix}_P7")
+    m.d.comb += P.eq((ph7 << lo) + pl7)
+    P8 = reg(P, "P8")
+    # 9: 2**-f ROM row = top KE bits of frac(P): the address register is stage 8 (as
+    # P8), the data register stage 9 (pipe.rom); int(P) > Y makes the result 0
+    exp9 = pipe.rom([int(a) | int(b) << p.d0_bits for a, b in zip(d0, d1, strict=True)],
+                    P[DE:p.p_frac], name=f"{prefix}_exp_table",
+                    shape=data.StructLayout({"d0": unsigned(p.d0_bits),
+                                             "d1": unsigned(p.d1_bits)}))
     frac8, pint8 = P8[:p.p_frac], P8[p.p_frac:]
-    m.d.comb += [erd.addr.eq(frac8[DE:]), erd.en.eq(pipe.en)]
     dx9 = reg(frac8[:DE], "dx9")
     big9 = reg(pint8 > Y, "big9")
     sh9 = reg(pint8[:p.shift_bits], "sh9")  # int(P) when not big: in [0, Y]
-    # 10: d1 * dx, (GE-KE) x DE bits unsigned
-    prod10 = reg(dsp_mul(erd.data.d1, dx9), "prod10")
-    d0_10 = reg(erd.data.d0, "d0_10")
-    # 11: T = 2**-f at GE+DE fraction bits, exact, in (0.5, 1.0]: GE+DE+1 bits
-    t11 = reg((d0_10 << DE) - prod10, "t11", unsigned(p.t_width))
-    # 12: y before rounding, at Y+1 fraction bits: T >> (GE+DE-Y-1) is wiring (Y+2 bits,
-    # at most 2**(Y+1)), then >> int(P). The special cases enter here as the codes
-    # that round to 1.0 and to 0.
-    sh11 = delay(sh9, 2, "sh")
-    shifted = t11[GE + DE - Y - 1:] >> sh11
-    special_zero = delay(zero1, 10, "zero") | delay(big9, 2, "big")
-    th12 = reg(Mux(delay(one1, 10, "one"), 1 << (Y + 1), Mux(special_zero, 0, shifted)),
-               "th12", unsigned(Y + 2))
-    # 13: round half up (values are positive: ties away from zero), <= 2**Y
-    y13 = reg((th12 + 1) >> 1, "y13", unsigned(Y + 1))
+    # 10, 11: d1 * dx, (GE-KE) x DE bits unsigned: operand registers at 10, the product
+    # at 11 (pipe.mul). Beside it, d0 * 2**DE plus the rounding half of stage 13,
+    # 2**(c + int(P)) with c = GE+DE-Y-1 (see 13), at 10.
+    prod11 = pipe.mul(exp9.d1, dx9, name=f"{prefix}_prod11")
+    c = GE + DE - Y - 1
+    tw = p.t_width + 1
+    d0h10 = reg((exp9.d0 << DE) + (Const(1, 1) << (sh9 + c)), "d0h10", unsigned(tw))
+    d0h11 = reg(d0h10, "d0h11")
+    # 12: T + half = 2**-f at GE+DE fraction bits, exact, in (0.5, 1.0] (GE+DE+1 bits),
+    # plus 2**(c + int(P)): one subtract
+    t12 = reg(d0h11 - prod11, "t12", unsigned(tw))
+    # 13: y = round(T >> (c + int(P)), half up: values are positive, ties away from
+    # zero) = (T + 2**(c + int(P))) >> (c + int(P) + 1), <= 2**Y: as the old two stages
+    # (floor(T / 2**c) >> int(P), then (+ 1) >> 1) in one shift. The special cases
+    # give 1.0 and 0.
+    shp12 = reg(delay(sh9, 2, "sh") + 1, "shp12", unsigned(p.shift_bits + 1))
+    shifted = t12[c:] >> shp12
+    special_zero = delay(zero1, 11, "zero") | delay(big9, 3, "big")
+    y13 = reg(Mux(delay(one1, 11, "one"), 1 << Y, Mux(special_zero, 0, shifted)),
+              "y13", unsigned(Y + 1))
     return y13, delay(clamped1, 12, "clamped")

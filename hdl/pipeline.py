@@ -8,10 +8,17 @@ rule is modelled cycle by cycle in ``model/pipeline.py``.
 ``i.ready`` depends combinationally on ``o.ready`` (no skid buffer); a chain of units
 therefore has one ready path through all of them. That is cheap and exact at unit
 level; the pixel pipeline decides where to cut the path with skid buffers.
+
+Multiplies: ``dsp_mul`` is the plain product (Yosys maps it to a MULT18X18D used
+combinationally, with its registers in the fabric); ``pipe.mul`` is a product with its
+operands and its result registered, which on ECP5 becomes one MULT18X18D holding both
+registers (``hdl/ecp5.py``) when the pipeline is built with the unit's ``platform``.
+Tables: ``pipe.rom`` reads a ROM through a register (on ECP5 the DP16KD's own).
 """
 
 from amaranth.hdl import Cat, Signal, Value, ValueCastable
 
+from hdl.ecp5 import registered_mul, registered_rom
 from model.formats import DSP_OPERAND_BITS
 
 __all__ = ["StallPipeline", "dsp_mul"]
@@ -26,12 +33,17 @@ class StallPipeline:
     i, o : stream interfaces of the component (``i`` flipped)
     latency : int
         Register stages from ``i`` to ``o``.
+    platform : optional
+        The ``platform`` the unit's ``elaborate`` received. It only decides how
+        :meth:`mul` is built (``hdl/ecp5.py``: an ECP5 primitive or its behavioural
+        twin); behaviour is the same either way.
     """
 
-    def __init__(self, m, i, o, latency: int):
+    def __init__(self, m, i, o, latency: int, *, platform=None):
         if latency < 1:
             raise ValueError(f"latency must be at least 1, not {latency}")
         self.m = m
+        self.platform = platform
         self.en = Signal()
         self.valid = Signal(latency)
         m.d.comb += [
@@ -59,6 +71,33 @@ class StallPipeline:
         for k in range(cycles):
             value = self.reg(value, name=f"{name}_d{k + 1}")
         return value
+
+    def mul(self, a, b, *, name: str, shape=None) -> Signal:
+        """``reg(dsp_mul(reg(a), reg(b)))``: the product two enabled clocks after ``a``, ``b``.
+
+        So where a unit had operand registers ``x = reg(u)``, ``y = reg(v)`` and
+        ``reg(dsp_mul(x, y))``, it writes ``mul(u, v)``: the same latency and cycle
+        behaviour, and on ECP5 the two operand registers become the DSP's input
+        registers and the product register its output register
+        (:func:`hdl.ecp5.registered_mul`). ``x`` and ``y`` may stay as well where other
+        logic reads them (the DSP then holds a copy). Operands: at most 18 bits each;
+        ``shape``: of the result (default the exact product).
+        """
+        return registered_mul(self.m, a, b, en=self.en, name=name, platform=self.platform,
+                              shape=shape)
+
+    def rom(self, contents, addr, *, name: str, shape) -> Signal:
+        """``contents[addr]`` two enabled clocks after ``addr``: a ``Memory`` read port
+        (``en`` = the pipeline's) and a register of its data.
+
+        So where a unit read a table at the address register ``x = reg(u)`` and
+        registered the word, it writes ``rom(contents, u)``: the same latency, and on
+        ECP5 the word comes from the DP16KD's own output register
+        (:func:`hdl.ecp5.registered_rom`). ``contents``: integer codes of ``shape``
+        (a plain shape or a struct layout; a struct layout gives a view).
+        """
+        return registered_rom(self.m, contents, addr, en=self.en, name=name, shape=shape,
+                              platform=self.platform)
 
 
 def dsp_mul(a, b):

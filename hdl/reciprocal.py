@@ -1,11 +1,10 @@
 """Reciprocal divider: 1/Q by normalisation, a segment table and one multiply."""
 
-from amaranth.hdl import Module, Mux, Signal, unsigned
+from amaranth.hdl import Cat, Const, Module, Mux, Signal, unsigned
 from amaranth.lib import data, stream, wiring
-from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
-from hdl.pipeline import StallPipeline, dsp_mul
+from hdl.pipeline import StallPipeline
 from model.reciprocal import ReciprocalParams
 
 __all__ = ["RECIPROCAL_LATENCY", "Reciprocal", "leading_zeros", "reciprocal_stages"]
@@ -45,9 +44,23 @@ class Reciprocal(wiring.Component):
         ``mant`` in UQ1.F, in [1, 2); ``shift`` in [0, width]; ``zero`` set for Q = 0,
         with ``mant`` all ones and ``shift`` 0 (the saturated result).
 
+    Pipeline (:func:`reciprocal_stages`)::
+
+        1  lz = leading zeros of Q; Q shifted by 8 * (lz // 8) (from which 8-bit groups
+           are zero, alongside the count); zero flag
+        2  f = the normalised fraction: the shift by lz % 8; its top K bits are the
+           table's address register
+        3  (c0, c1) = table[f >> D] (``pipe.rom``: on ECP5 the DP16KD's output register)
+        4  c1 and dx = f mod 2**D: the multiplier's operand registers
+        5  c1 * dx (``pipe.mul``; on ECP5 both registers are the DSP's); c0 + half an
+           output ulp; W - lz and W - lz - 1
+        6  y = c0 - round(c1 dx / 2**D), rounded to F bits, in one carry chain; the
+           carry to 2.0 picks the mantissa and the shift
+
     Latency 6 clocks; throughput one result per clock when ``o`` is not stalled.
-    Resources at the defaults: one 14x14 unsigned multiplier, one 512 x 36-bit ROM
-    (19,456 bits), a 24-bit leading-zero counter and barrel shifter.
+    Resources at the defaults: one 14x14 unsigned multiplier, one 512 x 38-bit ROM
+    (19,456 bits; its 36 bits that vary fill one DP16KD), a 24-bit leading-zero counter
+    and barrel shifter (a coarse and a fine step).
     """
 
     latency = RECIPROCAL_LATENCY
@@ -69,7 +82,7 @@ class Reciprocal(wiring.Component):
 
     def elaborate(self, platform):
         m = Module()
-        pipe = StallPipeline(m, self.i, self.o, self.latency)
+        pipe = StallPipeline(m, self.i, self.o, self.latency, platform=platform)
         mant, shift, zero = reciprocal_stages(m, pipe, self.i.payload.q, self.params)
         m.d.comb += [self.o.payload.mant.eq(mant), self.o.payload.shift.eq(shift),
                      self.o.payload.zero.eq(zero)]
@@ -81,7 +94,9 @@ def reciprocal_stages(m, pipe: StallPipeline, q, p: ReciprocalParams, *, prefix=
 
     Takes ``q`` at stage 0 and returns the registered ``(mant, shift, zero)`` of stage
     ``RECIPROCAL_LATENCY``; the caller delays its side data by the same count with
-    ``pipe.delay``. The table is added as ``m.submodules[prefix + "_table"]``.
+    ``pipe.delay``. The table is ``pipe.rom(..., name=prefix + "_table")`` and the
+    product ``pipe.mul(..., name=prefix + "_prod5")``: ECP5 primitives when ``pipe`` was
+    built with an ECP5 platform (``hdl/ecp5.py``), otherwise their behavioural twins.
     """
     F, G, D, W = p.out_frac, p.table_frac, p.dx_bits, p.width
     if len(q) != W:
@@ -90,38 +105,59 @@ def reciprocal_stages(m, pipe: StallPipeline, q, p: ReciprocalParams, *, prefix=
     def reg(value, name, shape=None):
         return pipe.reg(value, name=f"{prefix}_{name}", shape=shape)
 
-    # 1: leading zeros
-    q1 = reg(q, "q1")
+    # 1: leading zeros, and the shift by their multiple of 8 (from which 8-bit groups,
+    # counted from the top, are all zero: in parallel with the count), so that stage 2
+    # only shifts by lz % 8 (one 8:1 multiplexer level) into the table's address
     lz1 = reg(leading_zeros(m, q, name=f"{prefix}_lz0"), "lz1")
     zero1 = reg(q == 0, "zero1")
+    coarse = Signal(W, name=f"{prefix}_coarse0")
+    m.d.comb += coarse.eq(0)
+    tops = list(range(W, 0, -8))
+    for k in range(len(tops) - 1, -1, -1):  # later assignments win: the highest group
+        with m.If(q[max(tops[k] - 8, 0):tops[k]] != 0):
+            m.d.comb += coarse.eq(q << (8 * k))
+    qc1 = reg(coarse, "qc1")
     # 2: normalise; the leading one is dropped, M = width-1 fraction bits remain
-    f2 = reg((q1 << lz1)[:p.mant_frac], "f2")
+    fn = Signal(p.mant_frac, name=f"{prefix}_fn")
+    m.d.comb += fn.eq((qc1 << lz1[:3])[:p.mant_frac])
+    f2 = reg(fn, "f2")
     lz2, zero2 = reg(lz1, "lz2"), reg(zero1, "zero2")
-    # 3: segment table (the read port's own register is this stage)
+    # 3: segment table, addressed by the top K bits of the normalised value: its address
+    # register holds them at 2 (as f2 does), its data register is stage 3 (on ECP5 the
+    # block RAM's own output register, pipe.rom)
     c0, c1 = p.table
-    table = Memory(
-        shape=data.StructLayout({"c0": unsigned(p.c0_bits), "c1": unsigned(p.c1_bits)}),
-        depth=len(c0),
-        init=[{"c0": int(a), "c1": int(b)} for a, b in zip(c0, c1, strict=True)])
-    m.submodules[f"{prefix}_table"] = table
-    rd = table.read_port(domain="sync")
-    m.d.comb += [rd.addr.eq(f2[D:]), rd.en.eq(pipe.en)]
+    tab3 = pipe.rom([int(a) | int(b) << p.c0_bits for a, b in zip(c0, c1, strict=True)],
+                    fn[D:], name=f"{prefix}_table",
+                    shape=data.StructLayout({"c0": unsigned(p.c0_bits),
+                                             "c1": unsigned(p.c1_bits)}))
     dx3 = reg(f2[:D], "dx3")
     lz3, zero3 = reg(lz2, "lz3"), reg(zero2, "zero3")
-    # 4: slope times position in the segment
-    prod4 = reg(dsp_mul(rd.data.c1, dx3), "prod4")
-    c0_4 = reg(rd.data.c0, "c0_4")
+    # 4, 5: slope times position in the segment: the operands registered at 4, the
+    # product at 5 (on ECP5 both in the DSP, pipe.mul)
+    prod5 = pipe.mul(tab3.c1, dx3, name=f"{prefix}_prod5")
+    c0_4 = reg(tab3.c0, "c0_4")
     lz4, zero4 = reg(lz3, "lz4"), reg(zero3, "zero4")
-    # 5: y = c0 - c1 * t, at G fraction bits
-    prod_g = (prod4 + (1 << (D - 1))) >> D if D else prod4
-    y5 = reg((c0_4 - prod_g)[:p.c0_bits], "y5")
-    lz5, zero5 = reg(lz4, "lz5"), reg(zero4, "zero5")
-    # 6: round to F bits; 2.0 becomes 1.0 one binade up
+    # c0 plus the rounding half of step 6 (c0 < 2**(G+1), so c0_bits still hold it), and
+    # the two shifts step 6 picks from: no adder after the final carry chain
     drop = G - F
+    c0h5 = reg(c0_4 + (1 << (drop - 1)), "c0h5", unsigned(p.c0_bits))
+    wl5 = reg(W - lz4, "wl5", unsigned(p.shift_bits))
+    wl1_5 = reg(W - lz4 - 1, "wl1_5", unsigned(p.shift_bits))
+    zero5 = reg(zero4, "zero5")
+    # 6: y = c0 - round(c1 * t) at G fraction bits, then round to F bits, in one carry
+    # chain: with the rounding of the product, round(prod / 2**D) = (prod >> D) +
+    # prod[D-1], so y + half = c0h - (prod >> D) - prod[D-1]
+    # = (2 c0h - prod[D-1:]) >> 1 (the low bit borrows exactly prod[D-1]). Its low
+    # c0_bits bits are those of (y mod 2**c0_bits) + half, as before the merge (and
+    # y + half is in [0, 2**c0_bits): c1 * t <= c1 < c0 < 2**(G+1)).
+    if D:
+        s6 = (Cat(Const(0, 1), c0h5) - prod5[D - 1:])[1:p.c0_bits + 1]
+    else:
+        s6 = (c0h5 - prod5)[:p.c0_bits]
     r = Signal(F + 2, name=f"{prefix}_r")
-    m.d.comb += r.eq((y5 + (1 << (drop - 1))) >> drop)
-    carry = r[F + 1]
+    m.d.comb += r.eq(s6[drop:])
+    carry = r[F + 1]  # 2.0 becomes 1.0 one binade up
     mant = Mux(zero5, (1 << (F + 1)) - 1, Mux(carry, 1 << F, r[:F + 1]))
-    shift = Mux(zero5, 0, W - lz5 - carry)
+    shift = Mux(zero5, 0, Mux(carry, wl1_5, wl5))
     return (reg(mant, "mant6", unsigned(F + 1)), reg(shift, "shift6", unsigned(p.shift_bits)),
             reg(zero5, "zero6"))

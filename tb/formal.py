@@ -925,6 +925,11 @@ def _main(argv=None) -> int:
     unknown = sorted(set(args.names) - {c.name for c in checks})
     if unknown:
         ap.error(f"unknown checks: {', '.join(unknown)} (see --list)")
+    if args.out:
+        from model.output_paths import file_problem
+        problem = file_problem(Path(args.out))
+        if problem:
+            ap.error(f"argument --out: cannot write '{args.out}': {problem}")
     chosen = [c for c in checks if (c.name in args.names if args.names
                                     else args.long or not c.long)]
     if args.list:
@@ -948,8 +953,10 @@ def _main(argv=None) -> int:
         if args.out:  # rewritten after every check: a partial run leaves its part
             out = Path(args.out)
             out.parent.mkdir(parents=True, exist_ok=True)
-            out.write_text(json.dumps({"checks": entries, "total_seconds": round(total, 1)},
+            tmp = out.with_name(f".{out.name}.tmp")
+            tmp.write_text(json.dumps({"checks": entries, "total_seconds": round(total, 1)},
                                       indent=1) + "\n")
+            tmp.replace(out)  # never a half-written file
     print(f"total {total:.1f} s, {len(chosen) - bad} of {len(chosen)} passed")
     return 1 if bad else 0
 

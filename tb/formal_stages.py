@@ -83,6 +83,7 @@ import math
 from amaranth.hdl import Cat, Const, Module, Mux, Shape, Signal, Value, signed, unsigned
 from amaranth.lib import data, wiring
 
+from hdl.arctan import ARCTAN_LATENCY
 from tb.formal import (
     CONTROL_ARGS,
     Bench,
@@ -242,7 +243,7 @@ def _core_one_row(**params):
 
 def _fifo_stage(**params):
     """A FragmentStage in FIFO mode (the lighting stage's kind) around the arctan unit
-    (latency 4) with an 8-deep side FIFO and ``x`` as side data: the same FIFO logic
+    (latency ARCTAN_LATENCY) with an 8-deep side FIFO and ``x`` as side data: the same FIFO logic
     at a size the solver can follow through its first results."""
     from amaranth.hdl import unsigned
 
@@ -865,10 +866,12 @@ STAGE_CHECKS: tuple[Check, ...] = (
     Check("fragment.sideband", "fragment", (ready_rule, occupancy, fixed_latency, side_order),
           15, make=lambda **kw: _fragment_stage("reflect", **kw), smtbmc_args=CONTROL_ARGS,
           design="reflect"),
-    Check("fragment.fifo", "fragment", (ready_rule, side_order, fifo_never_full), 12,
+    Check("fragment.fifo", "fragment", (ready_rule, side_order, fifo_never_full),
+          ARCTAN_LATENCY + 8,
           make=_fifo_stage, smtbmc_args=CONTROL_ARGS, cache=False, long=True,
           note="15 CPU s (tests/test_formal.py checks the order with a 2-deep FIFO)"),
-    Check("fragment.fifo_stall_rule", "fragment", (stall_rule,), 12, make=_fifo_stage,
+    Check("fragment.fifo_stall_rule", "fragment", (stall_rule,), ARCTAN_LATENCY + 8,
+          make=_fifo_stage,
           cache=False, long=True, note="6 CPU s"),
     Check("fragment.lighting_fifo", "fragment", (fifo_never_full,), 48,
           make=lambda **kw: _fragment_stage("lighting", **kw), smtbmc_args=CONTROL_ARGS,

@@ -173,7 +173,7 @@ def test_init_wrong_params(kwargs, message):
 def test_rtl_cycle_exact_random_and_edges():
     dut = ArctanRom()
     p = dut.params
-    assert p == ArctanParams() and dut.latency == 4  # the component's defaults are the model's
+    assert p == ArctanParams() and dut.latency == 5  # the component's defaults are the model's
     rng = np.random.default_rng(1)
     edges = edge_inputs(p)
     rand = random_inputs(p, rng, 10_000)

@@ -27,12 +27,6 @@ from PIL import Image
 
 ROOT = Path(__file__).resolve().parent.parent
 
-#: Known faults of tools other than tb.render, each pinned by a strict xfail: when one is
-#: fixed its test passes, pytest reports XPASS(strict) as a failure, and the mark goes.
-SYNTH_FREQ = pytest.mark.xfail(strict=True, reason="hdl/synth.py takes any --freq (0, "
-                               "negative, nan, inf) and hands it to nextpnr")
-SYNTH_OUT = pytest.mark.xfail(strict=True, reason="hdl/synth.py checks --out only after "
-                              "synthesis (it looks for the tools first)")
 VENV_PY = ROOT / ".venv" / "bin" / "python"
 PY = str(VENV_PY) if VENV_PY.exists() else sys.executable
 TIMEOUT = 120
@@ -331,9 +325,7 @@ BAD_SYNTH = {
 }
 
 
-@pytest.mark.parametrize("name", [
-    pytest.param(n, marks=SYNTH_FREQ) if n in ("freq_zero", "freq_negative", "freq_nan",
-                                               "freq_inf") else n for n in BAD_SYNTH])
+@pytest.mark.parametrize("name", list(BAD_SYNTH))
 def test_synth_bad_option(tmp_path, name):
     args, named = BAD_SYNTH[name]
     build = tmp_path / "build"
@@ -348,7 +340,6 @@ def test_synth_missing_tool(tmp_path):
     assert files_under(tmp_path) == set()
 
 
-@SYNTH_OUT
 def test_synth_unwritable_out(tmp_path):
     """The report path is checked before any tool is looked for."""
     blocker = tmp_path / "file"

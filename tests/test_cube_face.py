@@ -331,7 +331,7 @@ def test_default_params_build_at_every_width():
         assert p.recip_index_bits == min(9, w - 1)
         assert p.recip.c1_bits <= 18 and p.recip.width == w
     assert CubeFaceParams().recip_guard_bits == 5
-    assert CubeFaceSelector.latency == CUBE_FACE_LATENCY == 9  # an instance must be used
+    assert CubeFaceSelector.latency == CUBE_FACE_LATENCY == 14  # an instance must be used
 
 
 # (d) RTL against the model, cycle by cycle

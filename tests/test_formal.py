@@ -17,6 +17,7 @@ import pytest
 from amaranth.hdl import Module, Signal
 from amaranth.lib import wiring
 
+from hdl.arctan import ARCTAN_LATENCY
 from tb.formal import (
     CONTROL_ARGS,
     STREAM_RULES,
@@ -230,7 +231,7 @@ def test_depth_test_needs_the_transparent_read_port(tmp_path):
 
 def test_shallow_side_fifo_is_reported(tmp_path):
     """A FragmentStage whose side FIFO is shallower than its unit's pipeline (arctan,
-    latency 4, FIFO depth 2): the side data still leaves with its own fragment (a full
+    latency ARCTAN_LATENCY, FIFO depth 2): the side data still leaves with its own fragment (a full
     FIFO holds the input back), but then the FIFO stalls the input, which the lighting
     stage's check rules out for its 64-deep FIFO."""
     from amaranth.hdl import unsigned
@@ -242,11 +243,12 @@ def test_shallow_side_fifo_is_reported(tmp_path):
         frag = {**layout_fields(unit.input_layout), "x": unsigned(12)}
         return Exposed(FragmentStage(unit, frag, fifo_depth=2), unit)
 
-    res = check_bmc(shallow, (side_order,), 10, name="seeded.shallow_fifo_order",
+    depth = 2 * ARCTAN_LATENCY + 4  # far enough for three results through the 2-deep FIFO
+    res = check_bmc(shallow, (side_order,), depth, name="seeded.shallow_fifo_order",
                     workdir=tmp_path / "order", smtbmc_args=CONTROL_ARGS)
     assert res.passed
     with pytest.raises(BmcFailure) as info:
-        check_bmc(shallow, (fifo_never_full,), 10, name="seeded.shallow_fifo",
+        check_bmc(shallow, (fifo_never_full,), depth, name="seeded.shallow_fifo",
                   workdir=tmp_path / "full", smtbmc_args=CONTROL_ARGS)
     assert any("never_stalls" in f for f in info.value.result.failed)
 

@@ -8,6 +8,7 @@ from amaranth.hdl import Fragment
 import hdl.lighting
 import hdl.normalize
 import hdl.phong
+import hdl.pipeline
 import hdl.reciprocal
 from hdl.lighting import LIGHTING_LATENCY, Lighting
 from model.formats import COLOR, POSITION, VECTOR
@@ -333,15 +334,23 @@ def test_cycle_model_rejects():
 # RTL
 
 def _count_multipliers(monkeypatch, dut):
+    """Products written as ``dsp_mul`` and as ``pipe.mul`` (``registered_mul``)."""
     count = [0]
     real = hdl.lighting.dsp_mul
+    real_registered = hdl.pipeline.registered_mul
 
     def counting(a, b):
         count[0] += 1
         return real(a, b)
 
+    def counting_registered(*args, **kwargs):
+        count[0] += 1
+        return real_registered(*args, **kwargs)
+
     for mod in (hdl.lighting, hdl.normalize, hdl.phong, hdl.reciprocal):
-        monkeypatch.setattr(mod, "dsp_mul", counting)
+        if hasattr(mod, "dsp_mul"):
+            monkeypatch.setattr(mod, "dsp_mul", counting)
+    monkeypatch.setattr(hdl.pipeline, "registered_mul", counting_registered)
     Fragment.get(dut, None)
     return count[0]
 

@@ -13,18 +13,27 @@ import sys
 from pathlib import Path
 
 import pytest
-from amaranth.hdl import Fragment
+from amaranth.hdl import Fragment, Module
 from amaranth.lib import wiring
+from amaranth.lib.wiring import In, Out
+from amaranth.sim import Simulator
 
 from hdl import synth
 from hdl.export import export_unit, module_name
 from hdl.synth import (
+    CAPACITY,
     DESIGNS,
+    SLOW_DESIGNS,
+    PortHarness,
     Run,
     ToolMissing,
     cell_types,
+    comb_cells,
     critical_path_summary,
+    device_excess,
     find_tool,
+    output_problem,
+    parse_freq,
     parse_nextpnr_log,
     parse_nextpnr_report,
     parse_seeds,
@@ -33,6 +42,7 @@ from hdl.synth import (
     resources,
     summarise,
     table,
+    table_path,
     what_if_registers,
     write_verilog,
 )
@@ -71,9 +81,76 @@ def test_registry_builds_fresh_components():
 
 
 def test_write_verilog_is_the_unit_export(tmp_path):
-    path = write_verilog("arctan", tmp_path / "a")
+    path = write_verilog("arctan", tmp_path / "a", primitives=False)
     assert path.name == "visaplus_arctan.v"
     assert path.read_text() == export_unit("arctan", tmp_path / "b").read_text()
+
+
+def test_write_verilog_with_primitives(tmp_path):
+    """By default the designs are elaborated for ECP5: the units' registered products
+    (pipe.mul) and ROMs (pipe.rom) become primitives, one per product and per table
+    (two lanes of up to 512 words share one DP16KD)."""
+    text = write_verilog("reflect", tmp_path / "r").read_text()
+    assert text.count("MULT18X18D #(") == 18 and "(hdl.synth, ECP5 primitives)" in text
+    assert "MULT18X18D" not in write_verilog("reflect", tmp_path / "t",
+                                             primitives=False).read_text()
+    text = write_verilog("reciprocal", tmp_path / "c").read_text()
+    assert text.count("MULT18X18D #(") == 1 and text.count("DP16KD #(") == 1
+    for name, mults, brams in (("cube_face", 3, 1), ("arctan", 1, 1), ("phong", 4, 3)):
+        text = write_verilog(name, tmp_path / name).read_text()
+        assert (text.count("MULT18X18D #("), text.count("DP16KD #(")) == (mults, brams), name
+        plain = export_unit(name, tmp_path / f"{name}_plain").read_text()
+        assert "MULT18X18D" not in plain and "DP16KD" not in plain
+
+
+def test_pipeline_design_is_registered_but_slow():
+    assert "visaplus" in DESIGNS and "visaplus" in SLOW_DESIGNS
+    assert set(DESIGNS) == set(UNITS) | {"visaplus"}
+
+
+class _Invert(wiring.Component):
+    """A combinational toy: y = ~x, for the harness."""
+
+    def __init__(self):
+        super().__init__({"x": In(5), "y": Out(5)})
+
+    def elaborate(self, platform):
+        m = Module()
+        m.d.comb += self.y.eq(~self.x)
+        return m
+
+
+def test_port_harness_chains():
+    """Inputs shift in through the lanes, outputs are captured and shift out."""
+    dut = PortHarness(_Invert(), lanes=2)
+    assert (dut.in_bits, dut.out_bits) == (5, 5)
+    x = 0b10110
+    # lane k holds input bits k, k+2, ...: lane 0 bits 0, 2, 4; lane 1 bits 1, 3.
+    # The first bit shifted in ends at the far end of its chain.
+    lane = {k: [(x >> b) & 1 for b in range(k, 5, 2)] for k in (0, 1)}
+    got = []
+
+    async def bench(ctx):
+        for step in range(3):  # the shorter lane starts a clock later
+            late = {k: step - (3 - len(lane[k])) for k in (0, 1)}
+            ctx.set(dut.sin, sum(lane[k][-1 - late[k]] << k for k in (0, 1) if late[k] >= 0))
+            await ctx.tick()
+        assert ctx.get(dut.design.x) == x
+        ctx.set(dut.capture, 1)
+        await ctx.tick()
+        ctx.set(dut.capture, 0)
+        for _ in range(3):
+            got.append(ctx.get(dut.sout))
+            await ctx.tick()
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-6)
+    sim.add_testbench(bench)
+    sim.run()
+    y = ~x & 0b11111
+    # lane 0 captured y bits 0, 2, 4 and shows bit 4 first; lane 1 bits 3, 1
+    assert [g & 1 for g in got] == [(y >> 4) & 1, (y >> 2) & 1, y & 1]
+    assert [(g >> 1) & 1 for g in got[:2]] == [(y >> 3) & 1, (y >> 1) & 1]
 
 
 def test_write_verilog_of_a_registered_top(tmp_path, monkeypatch):
@@ -167,6 +244,8 @@ def test_parse_seeds(text, seeds):
     (parse_seeds, "", "at least one"),
     (parse_seeds, "1,1", "repeated"),
     (parse_speeds, "6,9", "6, 7 and 8"),
+    (parse_freq, "fast", "a number of MHz, got 'fast'"),
+    *((parse_freq, t, "positive finite") for t in ("0", "-100", "nan", "inf", "-inf")),
 ])
 def test_parse_options_reject(fn, text, message):
     with pytest.raises(argparse.ArgumentTypeError, match=message):
@@ -175,6 +254,26 @@ def test_parse_options_reject(fn, text, message):
 
 def test_parse_speeds_sorted():
     assert parse_speeds("8,6") == [6, 8]
+
+
+def test_table_path():
+    assert table_path(Path("r/synth.json")) == Path("r/synth.md")
+    assert table_path(Path("r/report")) == Path("r/report.md")
+
+
+def test_parse_freq():
+    assert parse_freq("200") == 200.0 and parse_freq("187.5") == 187.5
+
+
+def test_output_problem(tmp_path):
+    """The report path is judged without creating anything."""
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert output_problem(tmp_path / "new" / "deeper" / "s.json") is None
+    assert output_problem(blocker) is None  # an existing file is overwritten
+    assert output_problem(tmp_path) == "is a directory"
+    assert output_problem(blocker / "s.json") == f"{blocker} is not a directory"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
 
 
 def test_what_if_registers_switches_on_the_primitive_registers():
@@ -194,6 +293,50 @@ def test_what_if_registers_switches_on_the_primitive_registers():
     assert mul["connections"] == {"A0": [7], "CLK0": [4], "CE0": ["1"], "RST0": ["0"]}
     assert mul["port_directions"]["CLK0"] == "input"
     assert lut == {"type": "LUT4", "parameters": {"INIT": "0110"}, "connections": {}}
+
+
+def test_device_excess_and_lut_slots():
+    cells = {"LUT4": 30000, "CCU2C": 9000, "TRELLIS_DPR16X4": 100, "MULT18X18D": 206,
+             "DP16KD": 22, "TRELLIS_FF": 68000}
+    assert comb_cells(cells) == 30000 + 2 * 9000 + 2 * 100
+    assert device_excess(cells) == {"MULT18X18D": {"used": 206, "available": 156}}
+    assert device_excess({"LUT4": 83641}) == {
+        "TRELLIS_COMB": {"used": 83641, "available": CAPACITY["TRELLIS_COMB"]}}
+    assert device_excess({"MULT18X18D": 156, "DP16KD": 208}) == {}
+
+
+@pytest.mark.parametrize(("design", "classic"), [("visaplus", True), ("reflect", False)])
+def test_yosys_script(tmp_path, monkeypatch, design, classic):
+    """Through RTLIL always; the pipeline's LUTs mapped by the classic ABC."""
+    seen = {}
+
+    def fake_run(cmd, **kwargs):
+        seen["script"] = cmd[cmd.index("-p") + 1]
+        return subprocess.CompletedProcess(cmd, 1, "", "stop here")
+
+    monkeypatch.setattr(synth.subprocess, "run", fake_run)
+    run = synth.run_yosys(Run(design, "yosys"), "yosys", tmp_path, "")
+    assert run.error == "yosys exited 1: stop here"
+    script = seen["script"]
+    top = module_name(design)
+    assert script.startswith(f"read_verilog {top}.v; write_rtlil {top}_pre.il; design -reset; "
+                             f"read_rtlil {top}_pre.il; ")
+    assert ("abc -lut 4:7" in script and "-run begin:map_luts" in script
+            and "-run map_cells:" in script) == classic
+    assert f"-json {top}.json" in script
+
+
+def test_table_estimates_luts_of_an_unplaced_design():
+    cells = {"LUT4": 41820, "TRELLIS_FF": 10, "MULT18X18D": 200}
+    run = Run("big", "yosys", seconds=1.0, result={
+        "cells": cells, "resources": resources(cells), "comb_cells": comb_cells(cells),
+        "device_excess": device_excess(cells)},
+        error="does not fit the LFE5U-85F, not placed: MULT18X18D 200 of 156")
+    report = {"speeds": [8], "target_mhz": 200.0,
+              "designs": {"big": summarise("big", run, [], [8], [1], 200.0)}}
+    row = next(line for line in table(report).splitlines() if line.startswith("big"))
+    assert row.split()[:8] == ["big", "41820", "0", "10", "200", "0", "0", "~50.0"]
+    assert "ERROR big: big yosys: does not fit the LFE5U-85F" in table(report)
 
 
 def test_table_flags_a_what_if_report():
@@ -280,7 +423,8 @@ def test_cli_help():
     proc = subprocess.run([sys.executable, "-m", "hdl.synth", "--help"], cwd=ROOT,
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
-    for option in ("--unit", "--seeds", "--speeds", "--jobs", "--out", "--freq"):
+    for option in ("--unit", "--seeds", "--speeds", "--jobs", "--out", "--freq",
+                   "--no-primitives", "--all"):
         assert option in proc.stdout
     assert "build/synth" in proc.stdout
 
@@ -325,6 +469,7 @@ def test_real_synthesis_of_arctan(tmp_path):
                      "--build", str(tmp_path / "build"), "--out", str(out)])
     assert rc == 0
     report = json.loads(out.read_text())
+    assert (tmp_path / "synth.md").read_text().startswith("```\ndesign ")
     e = report["designs"]["arctan"]
     assert e["errors"] == []
     # one 12x7 multiplier, one 129 x 31-bit ROM (hdl/arctan.py)
