@@ -4,7 +4,7 @@ from amaranth.hdl import Module, Mux, Signal, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
-from hdl.lighting import MATERIAL_LAYOUT
+from hdl.lighting import MATERIAL_LAYOUT, record_mux
 from hdl.pipeline import StallPipeline, dsp_mul
 from model.blend import (
     CHANNELS,
@@ -91,7 +91,7 @@ class Blend(wiring.Component):
         K = p.shift
         pipe = StallPipeline(m, self.i, self.o, self.latency)
         reg = pipe.reg
-        rec = self.materials[self.i.payload.material]
+        rec = record_mux(self.materials, self.i.payload.material)
         # 1: input register, the material's reflectivity and weight; decal replaces the
         # base operand by 1.0 (2**F fits the F+1-bit operand), so X = C
         v1 = {k: reg(self.i.payload[k], name=f"{k}1") for k in INPUT_FIELDS

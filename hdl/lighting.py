@@ -1,6 +1,6 @@
 """Lighting stage: OpenGL per-light lighting ("directphong") or VISA reflectance cubes."""
 
-from amaranth.hdl import Cat, Const, Module, Mux, Signal, signed, unsigned
+from amaranth.hdl import Array, Cat, Const, Module, Mux, Signal, Value, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -38,6 +38,22 @@ def record_layout(fields: dict) -> data.StructLayout:
         return signed(fmt.width) if fmt.signed else unsigned(fmt.width)
     return data.StructLayout({k: shape(fmt) if n == 1 else data.ArrayLayout(shape(fmt), n)
                               for k, (fmt, n) in fields.items()})
+
+
+def record_mux(records, index) -> data.View:
+    """``records[index]`` for a variable ``index`` (records: an array view or a list of
+    record views), as a multiplexer of whole records.
+
+    Why not ``records[index]``: on an array view Amaranth selects by shifting the whole
+    array (hundreds of bits) by ``index`` times the record width, which Verilator
+    evaluates as a wide shift at every clock (12% of a frame's simulation time in
+    the lighting stage); a one-of-n multiplexer is the same logic for synthesis and
+    cheap in simulation. The multiplexer has an input for every value ``index`` can
+    take (past the last record: the last one again; no caller forms one), so that it
+    is a full case: Verilator would otherwise see a latch."""
+    index = Value.cast(index)
+    n = len(records)
+    return Array(records[min(k, n - 1)] for k in range(max(n, 1 << len(index))))[index]
 
 
 #: One material record (see ``model/lighting.py`` for the fields and their formats).
@@ -275,7 +291,7 @@ class Lighting(wiring.Component):
                           name=f"op{key}{j}37", shape=unsigned(OPERAND.width))
                       for j, a in enumerate(acc36[key])] for key in "ADS"}
         # ---- 38: the material products (12 x 18 unsigned)
-        mrec = mats[mat.at(37)]
+        mrec = record_mux(mats, mat.at(37))
         pa38 = [reg(dsp_mul(mrec.ambient[j], op37["A"][j]), name=f"pa{j}38") for j in range(3)]
         pd38 = [reg(dsp_mul(mrec.diffuse[j], op37["D"][j]), name=f"pd{j}38") for j in range(3)]
         ps38 = [reg(dsp_mul(mrec.specular[j], op37["S"][j]), name=f"ps{j}38") for j in range(3)]
@@ -320,8 +336,12 @@ class Lighting(wiring.Component):
         sv = carry(hit_any, 1, f"{pre}_sv")
         sp = carry(sp1, 1, f"{pre}_sp")
 
+        # this channel's records, by t alone: a multiplexer on the whole index would
+        # have its constant bits optimised out of the case into a partial one
+        chan_lights = [lights[c + C * t] for t in range(p.lights_per_channel)]
+
         def rec(stage):
-            return lights[li.at(stage)]
+            return record_mux(chan_lights, li.at(stage)[cb:])
 
         # ---- 2: L = Lpos - P (19 bits: the difference of two 18-bit codes) or the
         # directional light's VECTOR code
@@ -375,7 +395,8 @@ class Lighting(wiring.Component):
             return Mux(x <= 0, 0, Mux(r > (1 << V), 1 << V, r))
 
         x18 = reg(unit(cval, "x"), name=f"{pre}_x18", shape=unsigned(V + 1))
-        n18 = reg(Mux(sp17, r17.spot_exponent, mats[mat.at(17)].shininess), name=f"{pre}_n18")
+        n18 = reg(Mux(sp17, r17.spot_exponent, record_mux(mats, mat.at(17)).shininess),
+                  name=f"{pre}_n18")
         cone18 = reg(cval >= (r17.spot_cos_cutoff << (2 * V - COS.frac)), name=f"{pre}_cone18")
         diff18 = reg(unit(dn17, "d"), name=f"{pre}_diff18", shape=unsigned(V + 1))
         dpos18 = reg(dn17 > 0, name=f"{pre}_dpos18")
