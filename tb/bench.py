@@ -136,7 +136,6 @@ def bench_frame(scene_path: Path, run: str, size: int, *, log=print) -> dict:
         elif run == "amaranth":
             from tb.frame import run_amaranth
             res = run_amaranth(fi)
-            res["seconds_render"] = None  # not timed apart: the run's seconds only
             res["build_seconds"] = 0.0
         else:
             from tb.frame import run_cocotb

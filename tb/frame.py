@@ -95,7 +95,8 @@ def frame_program(fi: FrameInputs, top: VisaPlusSim) -> FrameProgram:
 
 def run_amaranth(fi: FrameInputs, *, progress=None) -> dict:
     """Render ``fi`` on ``VisaPlusSim`` in Amaranth's simulator: frame-buffer words,
-    clocks spent on records (first record to idle), and the fragment counters."""
+    clocks spent on records (first record to idle), the fragment counters, and the
+    seconds of the whole run and of its render phase (``seconds_render``)."""
     top = VisaPlusSim(fi.params, map_init=map_banks(fi))  # maps preloaded: no load clocks
     prog = frame_program(fi, top)
     out = {"words": [], "load_clocks": 0, "render_clocks": 0}
@@ -105,6 +106,7 @@ def run_amaranth(fi: FrameInputs, *, progress=None) -> dict:
             ctx.set(getattr(top, port).as_value() if port != "mode" else top.mode, v)
         ctx.set(top.background, prog.background)
         clocks = 0
+        t_render = time.perf_counter()
         payload = top.i.payload.as_value()
         for k, word in enumerate(prog.records):
             ctx.set(payload, word)
@@ -122,6 +124,7 @@ def run_amaranth(fi: FrameInputs, *, progress=None) -> dict:
             await ctx.tick()
             clocks += 1
         out["render_clocks"] = clocks
+        out["seconds_render"] = time.perf_counter() - t_render
         out["fragments"] = ctx.get(top.fragments)
         out["passed"] = ctx.get(top.passed)
         ctx.set(top.dump, 1)
