@@ -44,7 +44,6 @@ import shutil
 import statistics
 import subprocess
 import sys
-import tempfile
 import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
@@ -60,6 +59,7 @@ from amaranth.lib.wiring import In, Out
 
 from hdl.ecp5 import ECP5Primitives
 from hdl.export import export_design, module_name
+from model.output_paths import file_problem
 from tb.units import UNITS, component
 
 __all__ = [
@@ -427,24 +427,9 @@ def table_path(out: Path) -> Path:
 
 
 def output_problem(path: Path) -> str | None:
-    """Why the report ``path`` cannot be written, or None; nothing is created."""
-    if path.is_dir():
-        return "is a directory"
-    if path.exists() and not os.access(path, os.W_OK):
-        return "is not writable"
-    parent = path.parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir():
-        return f"{parent} is not a directory"
-    if not os.access(parent, os.W_OK | os.X_OK):
-        return f"cannot write in {parent}"
-    try:  # access() says yes to root everywhere (and of /proc): try a file, then drop it
-        with tempfile.TemporaryFile(dir=parent):
-            pass
-    except OSError as exc:
-        return f"cannot write in {parent} ({exc.strerror})"
-    return None
+    """Why the report ``path`` cannot be written, or None; nothing is created
+    (``model/output_paths.py``, as every tool checks its outputs)."""
+    return file_problem(Path(path))
 
 
 # --------------------------------------------------------------------------- running

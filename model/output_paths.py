@@ -9,21 +9,33 @@ for a directory to fill. Each returns why the path cannot be written, or ``None`
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 __all__ = ["dir_problem", "file_problem"]
 
 
+def _writable_dir(d: Path) -> str | None:
+    """Can files be made in the existing directory ``d``?"""
+    if not os.access(d, os.W_OK | os.X_OK):
+        return f"cannot write in {d}"
+    try:  # access() says yes to root everywhere (and of /proc): try a file, then drop it
+        with tempfile.TemporaryFile(dir=d):
+            pass
+    except OSError as exc:
+        return f"cannot write in {d} ({exc.strerror})"
+    return None
+
+
 def _creatable(path: Path) -> str | None:
-    """``path`` does not exist: can its nearest existing ancestor hold new entries?"""
+    """Can ``path`` be made: is its nearest existing ancestor a directory that can hold
+    new entries? Nothing is left behind."""
     parent = path.parent
     while not parent.exists():
         parent = parent.parent
     if not parent.is_dir():
         return f"{parent} is not a directory"
-    if not os.access(parent, os.W_OK | os.X_OK):
-        return f"cannot write in {parent}"
-    return None
+    return _writable_dir(parent)
 
 
 def file_problem(path: Path) -> str | None:
@@ -45,7 +57,5 @@ def dir_problem(path: Path) -> str | None:
     if path.exists():
         if not path.is_dir():
             return "is not a directory"
-        if not os.access(path, os.W_OK | os.X_OK):
-            return "is not writable"
-        return None
+        return _writable_dir(path)
     return _creatable(path)
