@@ -5,7 +5,7 @@ from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from hdl.pipeline import StallPipeline
-from hdl.reciprocal import leading_zeros
+from hdl.reciprocal import coarse_shift, leading_zeros
 from model.phong import PhongParams
 
 __all__ = ["PHONG_LATENCY", "DirectPhong", "phong_stages"]
@@ -139,13 +139,7 @@ def phong_stages(m, pipe: StallPipeline, x, n, p: PhongParams, *, prefix="phong"
     n_over = n > p.n_max
     xl = x[:X]
     lz1 = reg(leading_zeros(m, xl, name=f"{prefix}_lz0"), "lz1")  # X for x = 0
-    coarse = Signal(X, name=f"{prefix}_coarse0")
-    m.d.comb += coarse.eq(0)
-    tops = list(range(X, 0, -8))
-    for k in range(len(tops) - 1, -1, -1):  # later assignments win: the highest group
-        with m.If(xl[max(tops[k] - 8, 0):tops[k]] != 0):
-            m.d.comb += coarse.eq(xl << (8 * k))
-    xc1 = reg(coarse, "xc1")
+    xc1 = reg(coarse_shift(m, xl, name=f"{prefix}_coarse0"), "xc1")
     n1 = reg(Mux(n_over, p.n_max, n), "n1", unsigned(p.n_width))
     one1 = reg((n == 0) | x_ge_one, "one1")
     zero1 = reg((x == 0) & (n != 0), "zero1")

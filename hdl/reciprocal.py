@@ -24,6 +24,21 @@ def leading_zeros(m, value, *, name: str) -> Signal:
     return lz
 
 
+def coarse_shift(m, value, *, name: str) -> Signal:
+    """Combinational ``value`` shifted left by 8 times the number of its all-zero 8-bit
+    groups counted from the top (the leading-zero count rounded down to a multiple of
+    8, found in parallel with it), so that the next stage shifts by ``lz % 8`` only,
+    one 8:1 multiplexer level."""
+    width = len(value)
+    coarse = Signal(width, name=name)
+    m.d.comb += coarse.eq(0)
+    tops = list(range(width, 0, -8))
+    for k in range(len(tops) - 1, -1, -1):  # later assignments win: the highest group
+        with m.If(value[max(tops[k] - 8, 0):tops[k]] != 0):
+            m.d.comb += coarse.eq(value << (8 * k))
+    return coarse
+
+
 class Reciprocal(wiring.Component):
     """Reciprocal divider, ``1/Q ~= mant * 2**-F * 2**-shift``.
 
@@ -110,13 +125,7 @@ def reciprocal_stages(m, pipe: StallPipeline, q, p: ReciprocalParams, *, prefix=
     # only shifts by lz % 8 (one 8:1 multiplexer level) into the table's address
     lz1 = reg(leading_zeros(m, q, name=f"{prefix}_lz0"), "lz1")
     zero1 = reg(q == 0, "zero1")
-    coarse = Signal(W, name=f"{prefix}_coarse0")
-    m.d.comb += coarse.eq(0)
-    tops = list(range(W, 0, -8))
-    for k in range(len(tops) - 1, -1, -1):  # later assignments win: the highest group
-        with m.If(q[max(tops[k] - 8, 0):tops[k]] != 0):
-            m.d.comb += coarse.eq(q << (8 * k))
-    qc1 = reg(coarse, "qc1")
+    qc1 = reg(coarse_shift(m, q, name=f"{prefix}_coarse0"), "qc1")
     # 2: normalise; the leading one is dropped, M = width-1 fraction bits remain
     fn = Signal(p.mant_frac, name=f"{prefix}_fn")
     m.d.comb += fn.eq((qc1 << lz1[:3])[:p.mant_frac])
