@@ -493,10 +493,9 @@ def _read_hex(path: Path, count: int) -> np.ndarray:
     return words
 
 
-def run_program(binary: Path, top: VisaPlusSim, fi: FrameInputs, prog: FrameProgram,
-                work_dir: Path, *, preload: bool = False, readback: bool = False,
-                max_cycles: int | None = None, progress_every: int = 1 << 20,
-                log=print) -> dict:
+def run_program(binary: Path, top: VisaPlusSim, prog: FrameProgram, work_dir: Path, *,
+                preload: bool = False, readback: bool = False, max_cycles: int | None = None,
+                progress_every: int = 1 << 20, log=print) -> dict:
     """One frame on a built harness (``build_harness``), files in ``work_dir``.
 
     ``preload``: the maps go into their memories from files at start-up ($readmemh)
@@ -513,13 +512,16 @@ def run_program(binary: Path, top: VisaPlusSim, fi: FrameInputs, prog: FrameProg
     program, output = d / "frame.prog", d / "frame.out"
     extra = []
     t0 = time.perf_counter()
-    if preload:
-        from tb.frame import map_banks
-        for name, banks in map_banks(fi).items():
-            for b, contents in enumerate(banks):
-                f = d / f"{name}_bank{b}.hex"
-                _write_hex(f, contents)
-                extra.append(f"+{LOAD_PLUSARG.format(f'{name}_bank{b}')}={f}")
+    if preload:  # the program's own loads, bank by bank, as files
+        loads = np.asarray(prog.loads, dtype=np.int64).reshape(-1, 3)
+        for memory in np.unique(loads[:, 0]):
+            rows = loads[loads[:, 0] == memory]
+            if not np.array_equal(rows[:, 1], np.arange(len(rows))):
+                raise ValueError(f"the loads of memory {memory} are not addresses 0, 1, ...")
+            bank = f"{MAP_BANKS[memory // 4]}_bank{memory % 4}"
+            f = d / f"{bank}.hex"
+            _write_hex(f, rows[:, 2])
+            extra.append(f"+{LOAD_PLUSARG.format(bank)}={f}")
         prog = dataclasses.replace(prog, loads=np.zeros((0, 3), np.int64))
     if readback:
         extra.append("--no-scanout")
@@ -563,7 +565,7 @@ def run_verilator_cpp(fi: FrameInputs, *, build_root: Path = Path("build/sim"), 
     prog = frame_program(fi, top)
     binary, build_seconds = build_harness(top, build_root=build_root, threads=threads, log=log)
     with tempfile.TemporaryDirectory(prefix="visaplus-frame-") as tmp:
-        res = run_program(binary, top, fi, prog, Path(work_dir or tmp), preload=preload,
+        res = run_program(binary, top, prog, Path(work_dir or tmp), preload=preload,
                           readback=readback, max_cycles=max_cycles,
                           progress_every=progress_every, log=log)
     res["build_seconds"] = build_seconds

@@ -261,8 +261,6 @@ class _CppHarness:
     426k clocks of map loads and the million of scan-out a frame are skipped (the test
     suite checks that both give the frame the ports give)."""
 
-    NEEDS = ("build_harness", "run_program")
-
     def __init__(self, ff, params, *, build_root: Path, log):
         from hdl.visaplus import VisaPlusSim
         self.ff = ff
@@ -276,7 +274,7 @@ class _CppHarness:
         from tb.frame import frame_program
         prog = frame_program(fi, self.top)
         with tempfile.TemporaryDirectory(prefix="visaplus-figures-") as tmp:
-            res = self.ff.run_program(self.binary, self.top, fi, prog, Path(tmp),
+            res = self.ff.run_program(self.binary, self.top, prog, Path(tmp),
                                       preload=True, readback=True, log=log)
         res["build_seconds"] = self.build_seconds
         return res
@@ -303,13 +301,10 @@ def _hardware_frame(fi: FrameInputs, backend: str, *, build_root: Path, runner: 
             ff = None
         if ff is not None:
             try:
-                if all(hasattr(ff, n) for n in _CppHarness.NEEDS):
-                    key = ("cpp", fi.params)
-                    if key not in cache:
-                        cache[key] = _CppHarness(ff, fi.params, build_root=build_root, log=log)
-                    res = cache[key].run(fi, log)
-                else:
-                    res = dict(ff.run_verilator_cpp(fi, build_root=build_root, log=log))
+                key = ("cpp", fi.params)
+                if key not in cache:
+                    cache[key] = _CppHarness(ff, fi.params, build_root=build_root, log=log)
+                res = cache[key].run(fi, log)
                 res["runner"] = "verilator-cpp"
                 return res
             except Exception as exc:
