@@ -17,7 +17,7 @@ import sys
 import time
 from pathlib import Path
 
-from model.output_paths import file_problem
+from model.output_paths import file_problem, write_atomic
 from tb.units import UNITS, model_module
 
 __all__ = ["collect", "main", "markdown_table"]
@@ -86,10 +86,7 @@ def main(argv=None) -> int:
             print(f"\n{unit} ({r['seconds']} s):")
             print("    formats: " + ", ".join(f"{k} {v}" for k, v in r["formats"].items()))
             print("\n".join(_extras(r)))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_name(f".{args.out.name}.tmp")
-    tmp.write_text(json.dumps(reports, indent=2) + "\n")
-    tmp.replace(args.out)  # never a half-written report
+    write_atomic({args.out: (json.dumps(reports, indent=2) + "\n").encode()})
     print(f"\nwrote {args.out}")
     return 0
 

@@ -4,6 +4,7 @@ fails at once with one line instead of a traceback after minutes of work.
 Used by every command-line tool (``tb.render``, ``model.accuracy``, ``hdl.export``,
 ``hdl.synth``, ``tb.formal``): ``file_problem`` for a file to write, ``dir_problem``
 for a directory to fill. Each returns why the path cannot be written, or ``None``.
+``write_atomic`` writes the results so that no file is ever left half written.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import os
 import tempfile
 from pathlib import Path
 
-__all__ = ["dir_problem", "file_problem"]
+__all__ = ["dir_problem", "file_problem", "write_atomic"]
 
 
 def _writable_dir(d: Path) -> str | None:
@@ -59,3 +60,24 @@ def dir_problem(path: Path) -> str | None:
             return "is not a directory"
         return _writable_dir(path)
     return _creatable(path)
+
+
+def write_atomic(outputs: dict[Path, bytes]) -> None:
+    """Write every file under a temporary name in its own directory, then rename each
+    into place: a failure or an interrupt leaves no file half written."""
+    temps = {}
+    umask = os.umask(0)
+    os.umask(umask)
+    try:
+        for path, data in outputs.items():
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+            temps[path] = Path(tmp)
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+            os.chmod(tmp, 0o666 & ~umask)       # as open() would make it, not mkstemp's 0600
+        for path, tmp in temps.items():
+            tmp.replace(path)
+    finally:
+        for tmp in temps.values():
+            tmp.unlink(missing_ok=True)

@@ -36,13 +36,12 @@ import argparse
 import json
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-from model.output_paths import file_problem
+from model.output_paths import file_problem, write_atomic
 
 __all__ = ["bench_frame", "bench_unit", "main"]
 
@@ -51,21 +50,13 @@ FRAME_RUNS = ("verilator-cpp", "cocotb-verilator", "cocotb-icarus", "amaranth", 
 UNIT_RUNS = ("amaranth", "cocotb-icarus", "cocotb-verilator")
 
 
-def _unit_inputs(unit: str, params, vectors: int, seed: int = 1) -> dict:
-    from tb.units import model_module
-    mod = model_module(unit)
-    edges = mod.edge_inputs(params)
-    rand = mod.random_inputs(params, np.random.default_rng(seed), vectors)
-    return {k: np.concatenate([np.asarray(edges[k]), np.asarray(rand[k])]) for k in edges}
-
-
 def bench_unit(unit: str, run: str, vectors: int, *, log=print) -> dict:
     """One unit on one simulator: vectors, clocks, seconds, clocks/s."""
-    from tb.units import component, model_fn
+    from tb.units import component, model_fn, unit_vectors
     if run == "amaranth":
         from tb.amaranth_sim import run_cycle_check
         dut = component(unit)
-        inputs = _unit_inputs(unit, dut.params, vectors)
+        inputs = unit_vectors(unit, dut.params, vectors, seed=1)
         expected = model_fn(unit)(dut.params, inputs)
         t0 = time.perf_counter()
         res = run_cycle_check(dut, inputs, expected, seed=1)
@@ -262,12 +253,7 @@ def main(argv=None) -> int:
     print(table(report))
     la = report["load_average_after"]
     print(f"\nload average {la[0]:.2f} {la[1]:.2f} {la[2]:.2f} on {report['cpus']} CPUs")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.NamedTemporaryFile("w", dir=args.out.parent, delete=False,
-                                     suffix=".tmp") as f:
-        json.dump(report, f, indent=2)
-        f.write("\n")
-    Path(f.name).replace(args.out)
+    write_atomic({args.out: (json.dumps(report, indent=2) + "\n").encode()})
     print(f"wrote {args.out}")
     ok = all(r["equals_model"] for r in report.get("frame", {}).get("runs", []))
     return 0 if ok else 1

@@ -16,23 +16,13 @@ import random
 import time
 
 import cocotb
-import numpy as np
 from amaranth.hdl import Fragment
 from cocotb.clock import Clock
 from cocotb.triggers import ClockCycles, FallingEdge, with_timeout
 
 from tb.payload import pack, unpack
 from tb.stream import CycleChecker, Scoreboard, StreamSink, StreamSource
-from tb.units import component, model_fn, model_module
-
-
-def _vectors(unit: str, params, n: int, seed: int, exhaustive: bool) -> dict:
-    mod = model_module(unit)
-    if exhaustive:
-        return mod.exhaustive_inputs(params)
-    edges = mod.edge_inputs(params)
-    rand = mod.random_inputs(params, np.random.default_rng(seed), n)
-    return {k: np.concatenate([np.asarray(edges[k]), np.asarray(rand[k])]) for k in edges}
+from tb.units import component, model_fn, unit_vectors
 
 
 @cocotb.test()
@@ -45,7 +35,7 @@ async def unit_matches_model(dut):
     design = component(unit, **params)
     Fragment.get(design, None)  # elaborated once, so it is a used Elaboratable
     p = design.params
-    inputs = _vectors(unit, p, n, seed, exhaustive)
+    inputs = unit_vectors(unit, p, n, seed, exhaustive)
     expected = model_fn(unit)(p, inputs)
     count = len(next(iter(inputs.values())))
     in_words = [pack(design.input_layout, inputs, k) for k in range(count)]

@@ -80,6 +80,8 @@ from amaranth.hdl import (
 )
 from amaranth.lib import data, wiring
 
+from model.output_paths import file_problem, write_atomic
+
 __all__ = [
     "CONTROL_ARGS",
     "STREAM_RULES",
@@ -926,7 +928,6 @@ def _main(argv=None) -> int:
     if unknown:
         ap.error(f"unknown checks: {', '.join(unknown)} (see --list)")
     if args.out:
-        from model.output_paths import file_problem
         problem = file_problem(Path(args.out))
         if problem:
             ap.error(f"argument --out: cannot write '{args.out}': {problem}")
@@ -951,12 +952,8 @@ def _main(argv=None) -> int:
               f"{entry['seconds'] or 0:8.1f}  {'yes' if c.long else '':4} "
               f"{' '.join(entry['failed'])}", flush=True)
         if args.out:  # rewritten after every check: a partial run leaves its part
-            out = Path(args.out)
-            out.parent.mkdir(parents=True, exist_ok=True)
-            tmp = out.with_name(f".{out.name}.tmp")
-            tmp.write_text(json.dumps({"checks": entries, "total_seconds": round(total, 1)},
-                                      indent=1) + "\n")
-            tmp.replace(out)  # never a half-written file
+            write_atomic({Path(args.out): (json.dumps(
+                {"checks": entries, "total_seconds": round(total, 1)}, indent=1) + "\n").encode()})
     print(f"total {total:.1f} s, {len(chosen) - bad} of {len(chosen)} passed")
     return 1 if bad else 0
 

@@ -20,9 +20,7 @@ from __future__ import annotations
 import argparse
 import io
 import json
-import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -30,7 +28,7 @@ import numpy as np
 from PIL import Image
 
 from model.maps import SceneError
-from model.output_paths import file_problem
+from model.output_paths import file_problem, write_atomic
 from model.reference import image_error, render_reference, to_uint8
 from model.render import color_image, frame_inputs, render_model
 from model.scene_file import MAX_FRAME, load_scene
@@ -117,27 +115,6 @@ def _resolution(text: str) -> int:
     return value
 
 
-def _write_atomic(outputs: dict[Path, bytes]) -> None:
-    """Write every file under a temporary name in its own directory, then rename each
-    into place: a failure or an interrupt leaves no file half written."""
-    temps = {}
-    umask = os.umask(0)
-    os.umask(umask)
-    try:
-        for path, data in outputs.items():
-            path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-            temps[path] = Path(tmp)
-            with os.fdopen(fd, "wb") as f:
-                f.write(data)
-            os.chmod(tmp, 0o666 & ~umask)       # as open() would make it, not mkstemp's 0600
-        for path, tmp in temps.items():
-            tmp.replace(path)
-    finally:
-        for tmp in temps.values():
-            tmp.unlink(missing_ok=True)
-
-
 def main(argv=None) -> int:
     ap = _Parser(prog="python -m tb.render", description=__doc__.split("\n")[0],
                  epilog=__doc__.split("\n", 4)[-1],
@@ -193,7 +170,7 @@ def main(argv=None) -> int:
     Image.fromarray(np.asarray(image)).save(png, format="PNG")
     text = json.dumps(report, indent=2, default=float) + "\n"
     try:
-        _write_atomic({args.out: png.getvalue(), args.report: text.encode()})
+        write_atomic({args.out: png.getvalue(), args.report: text.encode()})
     except OSError as e:
         print(f"{ap.prog}: error: cannot write the results: {e}", file=sys.stderr)
         return 2

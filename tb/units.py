@@ -10,7 +10,7 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
-__all__ = ["UNITS", "component", "model_fn", "model_module"]
+__all__ = ["UNITS", "component", "model_fn", "model_module", "unit_vectors"]
 
 #: unit name -> component class in hdl/<name>.py
 UNITS: dict[str, str] = {
@@ -41,3 +41,16 @@ def model_module(name: str) -> ModuleType:
 def model_fn(name: str):
     """The bit-exact model ``<name>_model(params, inputs) -> outputs``."""
     return getattr(model_module(name), f"{name}_model")
+
+
+def unit_vectors(name: str, params, n: int, seed: int, exhaustive: bool = False) -> dict:
+    """The benches' input vectors of unit ``name``: its model's documented edge vectors,
+    then ``n`` random ones (``numpy.random.default_rng(seed)``); with ``exhaustive``,
+    the model's ``exhaustive_inputs`` instead."""
+    import numpy as np
+    mod = model_module(name)
+    if exhaustive:
+        return mod.exhaustive_inputs(params)
+    edges = mod.edge_inputs(params)
+    rand = mod.random_inputs(params, np.random.default_rng(seed), n)
+    return {k: np.concatenate([np.asarray(edges[k]), np.asarray(rand[k])]) for k in edges}
