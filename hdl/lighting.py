@@ -46,11 +46,10 @@ def record_mux(records, index) -> data.View:
 
     Why not ``records[index]``: on an array view Amaranth selects by shifting the whole
     array (hundreds of bits) by ``index`` times the record width, which Verilator
-    evaluates as a wide shift at every clock (12% of a frame's simulation time in
-    the lighting stage); a one-of-n multiplexer is the same logic for synthesis and
-    cheap in simulation. The multiplexer has an input for every value ``index`` can
-    take (past the last record: the last one again; no caller forms one), so that it
-    is a full case: Verilator would otherwise see a latch."""
+    evaluates as a wide shift at every clock; a one-of-n multiplexer is the same logic
+    for synthesis and cheap in simulation. The multiplexer has an input for every value
+    ``index`` can take (past the last record: the last one again; no caller forms one),
+    so that it is a full case: Verilator would otherwise see a latch."""
     index = Value.cast(index)
     n = len(records)
     return Array(records[min(k, n - 1)] for k in range(max(n, 1 << len(index))))[index]

@@ -250,9 +250,10 @@ def test_render_failure_keeps_old_outputs(outdir, tiny, tmp_path):
 
 
 def test_write_atomic_all_or_nothing(tmp_path):
-    """tb.render's writer: when the second file cannot be written, the first is not
-    written either, an existing one is untouched and no temporary file is left."""
-    from tb.render import _write_atomic
+    """The tools' writer (model/output_paths.py, tb.render's outputs): when the second file
+    cannot be written, the first is not written either, an existing one is untouched and
+    no temporary file is left."""
+    from model.output_paths import write_atomic as _write_atomic
     good = tmp_path / "a" / "frame.png"
     good.parent.mkdir()
     good.write_bytes(b"old")
