@@ -5,7 +5,7 @@ from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from hdl.lighting import MATERIAL_LAYOUT, record_mux
-from hdl.pipeline import StallPipeline, dsp_mul
+from hdl.pipeline import StallPipeline, product
 from model.blend import (
     CHANNELS,
     INPUT_FIELDS,
@@ -67,7 +67,8 @@ class Blend(wiring.Component):
     Latency 9 clocks; throughput one result per clock when ``o`` is not stalled.
     Resources at the defaults: 18 multipliers, 3 x 12x12, 3 x 17x8, 3 x 7x8, 3 x 12x8,
     3 x 17x12, 3 x 16x12 unsigned (``BlendParams.multipliers``; 15 at F = 6, 21 at
-    F = 16); no ROM; 44-bit adders. One datapath serves every mode: "add" multiplies L
+    F = 16), of which the 7x8 are built in the fabric (``hdl.pipeline.product``): 15
+    MULT18X18D; no ROM; 44-bit adders. One datapath serves every mode: "add" multiplies L
     by w = 2**11 (the identity, shifted), "decal" feeds 1.0 to the base operand.
     """
 
@@ -105,13 +106,15 @@ class Blend(wiring.Component):
         w5 = pipe.delay(w1, 4, name="w")  # stages 2-5: waits for L
         for c, out in zip(CHANNELS, OUTPUT_FIELDS, strict=True):
             # 2: b' * C exact, (F+1)x(F+1); reflectivity * e, 12x8; 255 spec, F+9 bits
-            x2 = reg(dsp_mul(b1[c], v1[f"c{c}"]), name=f"x{c}2", shape=unsigned(p.bc_bits))
-            re2 = reg(dsp_mul(refl1, v1[f"e{c}"]), name=f"re{c}2")
+            x2 = reg(product(m, b1[c], v1[f"c{c}"], name=f"bc{c}_1"), name=f"x{c}2",
+                     shape=unsigned(p.bc_bits))
+            re2 = reg(product(m, refl1, v1[f"e{c}"], name=f"re{c}_1"), name=f"re{c}2")
             s2 = reg((v1[f"spec_{c}"] << 8) - v1[f"spec_{c}"], name=f"s{c}2",
                      shape=unsigned(F + 9))
             t2 = reg(v1[f"t{c}"], name=f"t{c}2")
             # 3: X * t by limbs of X (each operand <= 18 bits)
-            parts3 = [(lsb, reg(dsp_mul(x2[lsb:lsb + bits], t2), name=f"xt{c}_{lsb}_3"))
+            parts3 = [(lsb, reg(product(m, x2[lsb:lsb + bits], t2, name=f"xt{c}_{lsb}_2"),
+                                name=f"xt{c}_{lsb}_3"))
                       for lsb, bits in p.bc_limbs]
             s3 = reg(s2, name=f"s{c}3")
             # 4: X t, exact (2F+10 bits)
@@ -121,7 +124,8 @@ class Blend(wiring.Component):
             # 5: L = 255 lit 2**2F < 2**(2F+11)
             lit5 = reg(xt4 + (s4 << F), name=f"lit{c}5", shape=unsigned(p.lit_bits))
             # 6: L * w by limbs of L (17 x 12 bits each)
-            parts6 = [(lsb, reg(dsp_mul(lit5[lsb:lsb + bits], w5), name=f"wl{c}_{lsb}_6"))
+            parts6 = [(lsb, reg(product(m, lit5[lsb:lsb + bits], w5, name=f"wl{c}_{lsb}_5"),
+                                name=f"wl{c}_{lsb}_6"))
                       for lsb, bits in p.lit_limbs]
             # 7: w L <= 2**11 L < 2**(2F+22)
             wl7 = reg(sum((v << lsb for lsb, v in parts6[1:]), parts6[0][1]), name=f"wl{c}7",

@@ -65,7 +65,8 @@ class BumpEngine(wiring.Component):
     6 y sums D; 7 a x D; 8 sums; 9 rounding, saturation, N for no bump map);
     throughput one fragment per clock when ``o`` is not stalled.
     Resources: twelve multipliers: filter 4 of 9 x Wb and 2 of (9 + Wb) x Wb (signed x
-    unsigned: 9x5 and 14x5 at the defaults), matrix 6 of (M + 2) x (8 + 2 Wb) signed
+    unsigned: 9x5 and 14x5 at the defaults, in the fabric: ``hdl.pipeline.product``;
+    six MULT18X18D in all), matrix 6 of (M + 2) x (8 + 2 Wb) signed
     (16x18); three (M + 11 + 2 Wb)-bit three-input adders (35 bits) and their rounding;
     no ROM; the map is 4 banks of W H / 4 words x 16 bits outside the unit
     (1,048,576 bits at 256 x 256).

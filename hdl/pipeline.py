@@ -10,18 +10,19 @@ therefore has one ready path through all of them. That is cheap and exact at uni
 level; the pixel pipeline decides where to cut the path with skid buffers.
 
 Multiplies: ``dsp_mul`` is the plain product (Yosys maps it to a MULT18X18D used
-combinationally, with its registers in the fabric); ``pipe.mul`` is a product with its
+combinationally, with its registers in the fabric); ``product`` is ``dsp_mul`` or, for an
+operand of at most ``FABRIC_MUL_BITS`` bits, shift-and-add logic; ``pipe.mul`` is a product with its
 operands and its result registered, which on ECP5 becomes one MULT18X18D holding both
 registers (``hdl/ecp5.py``) when the pipeline is built with the unit's ``platform``.
 Tables: ``pipe.rom`` reads a ROM through a register (on ECP5 the DP16KD's own).
 """
 
-from amaranth.hdl import Cat, Signal, Value, ValueCastable
+from amaranth.hdl import Cat, Mux, Signal, Value, ValueCastable
 
 from hdl.ecp5 import registered_mul, registered_rom
-from model.formats import DSP_OPERAND_BITS
+from model.formats import DSP_OPERAND_BITS, FABRIC_MUL_BITS
 
-__all__ = ["StallPipeline", "dsp_mul"]
+__all__ = ["StallPipeline", "dsp_mul", "fabric_mul", "product", "uses_dsp_block"]
 
 
 class StallPipeline:
@@ -100,6 +101,11 @@ class StallPipeline:
                               platform=self.platform)
 
 
+def uses_dsp_block(a_bits: int, b_bits: int) -> bool:
+    """Whether :func:`product` of operands this wide is a MULT18X18D (else the fabric)."""
+    return min(a_bits, b_bits) > FABRIC_MUL_BITS
+
+
 def dsp_mul(a, b):
     """``a * b``, refusing at elaboration any operand wider than one MULT18X18D takes."""
     a, b = Value.cast(a), Value.cast(b)
@@ -109,3 +115,45 @@ def dsp_mul(a, b):
                 f"multiplier operand of {len(operand)} bits exceeds the "
                 f"{DSP_OPERAND_BITS}-bit DSP limit; split it or narrow the format")
     return a * b
+
+
+def product(m, a, b, *, name: str) -> Value:
+    """``a * b``: :func:`dsp_mul`, or :func:`fabric_mul` when an operand has at most
+    ``FABRIC_MUL_BITS`` bits (Yosys's synth_ecp5 would give even a 5 x 9 product a
+    whole MULT18X18D). The same value either way."""
+    a, b = Value.cast(a), Value.cast(b)
+    if uses_dsp_block(len(a), len(b)):
+        return dsp_mul(a, b)
+    return fabric_mul(m, a, b, name=name)
+
+
+def fabric_mul(m, a, b, *, name: str) -> Value:
+    """``a * b`` as a chain of additions of partial products, one per bit of the
+    narrower operand, combinational in module ``m``.
+
+    Each partial sum is a signal marked ``keep``: without it Yosys gathers the chain
+    into one multi-operand sum and maps that to full adders in LUTs (a 9 x 5 product
+    then took some 230 LUT4; as a chain of two-operand adders it is carry cells, about
+    a third of that). A signed operand's top bit weighs -2**(n-1): its partial product
+    is subtracted. The result has the shape of ``a * b``, which holds it exactly."""
+    a, b = Value.cast(a), Value.cast(b)
+    shape = (a * b).shape()
+    if len(a) < len(b):
+        a, b = b, a
+    n = len(b)
+    total = None
+    for k in range(n):
+        term = Mux(b[k], a, 0) << k
+        negative = b.shape().signed and k == n - 1
+        if total is None:
+            total = -term if negative else term
+            continue
+        partial = Signal(shape, name=f"{name}_pp{k}", attrs={"keep": 1})
+        # a partial sum is a times a value in b's range, so it fits the product's shape
+        m.d.comb += partial.eq(total - term if negative else total + term)
+        total = partial
+    if n == 1:
+        partial = Signal(shape, name=f"{name}_pp0")
+        m.d.comb += partial.eq(total)
+        total = partial
+    return total

@@ -10,7 +10,7 @@ from amaranth.hdl import Cat, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
-from hdl.pipeline import StallPipeline, dsp_mul
+from hdl.pipeline import StallPipeline, product
 from model.formats import TEXEL_CHANNEL
 from model.texture_sampler import MATERIALS, NO_TEXTURE, TextureSamplerParams
 
@@ -147,8 +147,8 @@ def bilinear_fetch(m, pipe: StallPipeline, banks, i0, j0, fx, fy, *, nx: int, ny
         t00, t10, t01, t11 = (channel(w) for w in (t00_w, t10_w, t01_w, t11_w))
         # k+2: x products, (t1 - t0) 9 bits signed x fx Wb bits unsigned; |p| <=
         # 255 (2**Wb - 1) fits 9 + Wb bits signed
-        p0 = reg(dsp_mul(t10 - t00, fx1), f"c{c}_p0", signed(9 + W))
-        p1 = reg(dsp_mul(t11 - t01, fx1), f"c{c}_p1", signed(9 + W))
+        p0 = reg(product(m, t10 - t00, fx1, name=f"{prefix}_c{c}_x0"), f"c{c}_p0", signed(9 + W))
+        p1 = reg(product(m, t11 - t01, fx1, name=f"{prefix}_c{c}_x1"), f"c{c}_p1", signed(9 + W))
         b0 = reg(t00, f"c{c}_b0", signed(9))
         b1 = reg(t01, f"c{c}_b1", signed(9))
         # k+3: a_j = t0j 2**Wb + p_j, a convex combination of two texels: within the
@@ -158,7 +158,7 @@ def bilinear_fetch(m, pipe: StallPipeline, banks, i0, j0, fx, fy, *, nx: int, ny
         # k+4: y product, (a1 - a0) (|.| <= 255 2**Wb: 9 + Wb bits signed) x fy (Wb bits)
         diff = Signal(signed(9 + W), name=f"{prefix}_c{c}_dy")
         m.d.comb += diff.eq(a1 - a0)
-        q = reg(dsp_mul(diff, fy3), f"c{c}_q", signed(9 + 2 * W))
+        q = reg(product(m, diff, fy3, name=f"{prefix}_c{c}_y"), f"c{c}_q", signed(9 + 2 * W))
         a0_4 = reg(a0, f"c{c}_a0_4", signed(9 + W))
         # S = a0 2**Wb + q: the texel range times 2**(2 Wb), 9 + 2 Wb bits signed
         s = Signal(signed(9 + 2 * W), name=f"{prefix}_c{c}_sum")
@@ -209,7 +209,9 @@ class TextureSampler(wiring.Component):
     6 y sums, rounding and the no-texture value); throughput one fragment per clock when
     ``o`` is not stalled.
     Resources: nine multipliers, per channel two 9 x Wb (signed x unsigned) and one
-    (9 + Wb) x Wb (9x5 and 14x5 at the defaults); no ROM; the map is 4 banks of
+    (9 + Wb) x Wb (9x5 and 14x5 at the defaults: built in the fabric, as every product
+    with an operand of at most FABRIC_MUL_BITS = 7 bits is, ``hdl.pipeline.product``;
+    no MULT18X18D); no ROM; the map is 4 banks of
     map_width * map_height / 4 words x 24 bits outside the unit (1,572,864 bits at
     256 x 256).
     """

@@ -17,6 +17,7 @@ Conventions, for every format in the project
   and, where the unit has one, a flag says so. Nothing in the datapath wraps.
 * Every multiplier has operands of at most 18 bits each (one ECP5 MULT18X18D, which
   takes signed or unsigned 18-bit operands); units validate their widths against it.
+  A product with an operand of at most FABRIC_MUL_BITS bits is built in the fabric.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import numpy as np
 
 __all__ = [
     "DSP_OPERAND_BITS",
+    "FABRIC_MUL_BITS",
     "FACE_COORD",
     "PHONG_N",
     "PHONG_X",
@@ -47,6 +49,12 @@ __all__ = [
 
 #: Widest multiplier operand that fits one ECP5 MULT18X18D.
 DSP_OPERAND_BITS = 18
+#: A product whose narrower operand has at most this many bits is built from LUTs and
+#: carry chains (``hdl.pipeline.dsp_mul``), not a MULT18X18D: such a product uses a
+#: small corner of the block's 18 x 18, and the whole pipeline has more products than
+#: the LFE5U-85F has blocks (issue 5). Seven bits: the bilinear weights of the 256 x 256
+#: texture and bump maps (5 bits) and blend's 7 x 8 limb products.
+FABRIC_MUL_BITS = 7
 
 
 @dataclass(frozen=True)

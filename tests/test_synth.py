@@ -7,6 +7,7 @@ the critical paths. The one real synthesis is marked long.
 """
 
 import argparse
+import inspect
 import json
 import subprocess
 import sys
@@ -40,6 +41,8 @@ from hdl.synth import (
     parse_speeds,
     parse_yosys_stat,
     resources,
+    stage_cells,
+    stage_table,
     summarise,
     table,
     table_path,
@@ -104,8 +107,51 @@ def test_write_verilog_with_primitives(tmp_path):
 
 
 def test_pipeline_design_is_registered_but_slow():
-    assert "visaplus" in DESIGNS and "visaplus" in SLOW_DESIGNS
-    assert set(DESIGNS) == set(UNITS) | {"visaplus"}
+    assert {"visaplus", "visaplus_c1"} <= set(SLOW_DESIGNS) & set(synth.CLASSIC_ABC)
+    assert set(DESIGNS) == set(UNITS) | {"visaplus", "visaplus_c1"}
+
+
+def test_one_light_channel_design():
+    assert DESIGNS["visaplus_c1"].keywords == {"light_channels": 1}
+    assert inspect.signature(DESIGNS["visaplus"]).parameters["light_channels"].default == 2
+
+
+def _stat_module(cells: dict) -> dict:
+    return {"num_cells_by_type": cells}
+
+
+def test_stage_cells_sums_each_stage_below_the_harness():
+    top = "visaplus_visaplus"
+    stat = {"modules": {
+        f"\\{top}": _stat_module({"TRELLIS_FF": 100, "LUT4": 5, f"\\{top}.design": 1}),
+        f"\\{top}.design": _stat_module({"LUT4": 2, f"\\{top}.design.lighting": 1}),
+        f"\\{top}.design.lighting": _stat_module({"LUT4": 7, f"\\{top}.design.lighting.unit": 1}),
+        f"\\{top}.design.lighting.unit": _stat_module({"LUT4": 30, "MULT18X18D": 4}),
+        f"\\{top}.design.lighting.side_fifo": _stat_module({"CCU2C": 3}),
+        f"\\{top}.design.blend.sideband.unit": _stat_module({"CCU2C": 1, "LUT4": 1}),
+        "\\unrelated": _stat_module({"LUT4": 999})}}
+    stages = stage_cells(json.dumps(stat), top)
+    assert stages == {"(top)": {"TRELLIS_FF": 100, "LUT4": 5}, "(design)": {"LUT4": 2},
+                      "lighting": {"LUT4": 37, "MULT18X18D": 4, "CCU2C": 3},
+                      "blend": {"CCU2C": 1, "LUT4": 1}}
+    rows = stage_table("visaplus", {k: {"resources": resources(c), "comb_cells": comb_cells(c)}
+                                    for k, c in stages.items()})
+    assert [r.split()[0] for r in rows[2:]] == ["lighting", "(top)", "blend", "(design)"]
+    assert rows[2].split()[1:] == ["37", "3", "0", "4", "0", "43", "0.1"]
+
+
+def test_by_stage_keeps_the_hierarchy_and_skips_place_and_route(tmp_path, monkeypatch):
+    seen = []
+
+    def fake_yosys(cmd, **kwargs):
+        seen.append(cmd[cmd.index("-p") + 1])
+        return subprocess.CompletedProcess(cmd, 1, "", "stop here")
+
+    monkeypatch.setattr(synth.subprocess, "run", fake_yosys)
+    run = synth.run_yosys(Run("visaplus", "yosys"), "yosys", tmp_path, "", by_stage=True)
+    assert run.error and "synth_ecp5 -noflatten -top" in seen[0]
+    with pytest.raises(SystemExit):
+        synth.main(["--by-stage", "--what-if-registers", "--unit", "arctan"])
 
 
 class _Invert(wiring.Component):
