@@ -3,7 +3,7 @@
 import operator
 from functools import reduce
 
-from amaranth.hdl import Cat, Module, Mux, Signal, signed, unsigned
+from amaranth.hdl import Cat, Const, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -154,6 +154,15 @@ class Perspective(wiring.Component):
         low9 = pipe.reg(shift8 == Wr - 1, name="low9")  # shift is Wr or Wr - 1
         zero9 = pipe.delay(zero1, 8, name="zero")
 
+        # 2: of AQn = plane << lz, stage 3 rounds away the low `drop` bits: its result
+        # depends on the bits below the half bit only through "are they all zero" (the
+        # tie of a negative AQn). So only AQn's bits from the half bit up are shifted,
+        # and those below it are one sticky bit: the OR of the plane's bits
+        # [0, drop - 1 - lz), under a mask shared by every plane.
+        drop = M - (AQ_BITS - 1)
+        low_mask1 = Signal(drop - 1, name="low_mask1")
+        m.d.comb += low_mask1.eq(((1 << (drop - 1)) - 1) >> lz1)
+
         # stages 1-3, per plane
         hom = {pl: self.state[PLANE_ATTRIBUTE[pl]] for pl in ATTR_PLANES}
         v3, flag3 = {}, {}
@@ -167,13 +176,19 @@ class Perspective(wiring.Component):
             m.d.comb += v0.eq(Mux(hom[pl] & hi, qc0, Mux(hom[pl] & lo, -qc0, aq)))
             v1 = pipe.reg(v0, name=f"{pl}_v1")
             pre1 = pipe.reg(hom[pl] & (hi | lo), name=f"{pl}_pre1")
-            # 2: homogeneous: the same shift as q; |AQn| <= Qn < 2**M fits F bits signed
-            v2 = pipe.reg(Mux(hom[pl], (v1 << lz1)[:F].as_signed(), v1), name=f"{pl}_v2",
-                          shape=signed(F))
+            # 2: homogeneous: the same shift as q; |AQn| <= Qn < 2**M fits F bits signed.
+            # Its bits [drop - 1, F) by a shifter of the largest step first (each step
+            # then needs fewer of its input bits), those below as the sticky bit
+            shifted = v1
+            for b in reversed(range(len(lz1))):
+                shifted = Mux(lz1[b], shifted << (1 << b), shifted)[:F]
+            sticky = (v1[:drop - 1] & low_mask1).any()
+            aqn = Cat(sticky, Const(0, drop - 2), shifted[drop - 1:F]).as_signed()
+            v2 = pipe.reg(Mux(hom[pl], aqn, v1), name=f"{pl}_v2", shape=signed(F))
             pre2 = pipe.reg(pre1, name=f"{pl}_pre2")
             # 3: homogeneous: the 18-bit operand (only AQn ~ +2**M rounds up to +2**17);
             # linear: the result, rounded once and saturated to the format
-            r3 = _round_shift(v2, M - (AQ_BITS - 1))
+            r3 = _round_shift(v2, drop)
             top = (1 << (AQ_BITS - 1)) - 1
             lin_v, lin_over = _saturate(m, _round_shift(v2, p.linear_shift(pl)), fmt,
                                         f"{pl}_lin2")

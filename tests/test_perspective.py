@@ -11,6 +11,7 @@ from amaranth.lib.wiring import In, Out
 from hdl.perspective import PERSPECTIVE_LATENCY, Perspective
 from model.formats import round_shift
 from model.perspective import (
+    AQ_BITS,
     ATTR_PLANES,
     OUTPUT_FIELDS,
     PerspectiveParams,
@@ -236,6 +237,38 @@ def test_rtl_cycle_exact_random_edges_and_scenes():
                           p_valid=0.8, p_ready=0.8)
     assert res.transfers_out == len(inputs["q"]) > 10_800
     assert res.stalled_cycles > 100
+
+
+def test_rtl_rounding_ties_of_the_normalised_plane_at_every_shift():
+    """Stage 3 rounds AQn = plane << lz to 18 bits and sees AQn's bits below the half
+    bit only as "all zero or not" (hdl/perspective.py): planes that put the half bit
+    and nothing, every single bit, or every bit below it, of both signs, at every lz."""
+    M = P.mag_bits
+    drop = M - (AQ_BITS - 1)  # AQn's bits below the 18-bit operand
+    rng = np.random.default_rng(31)
+    rows = []
+    for lz in range(M):
+        q = (1 << (M - 1 - lz)) | int(rng.integers(0, 1 << max(M - 1 - lz, 1))) >> 1
+        q = max(q, 1)
+        k = drop - 1 - lz  # the plane's half bit: AQn's bit drop - 1
+        lows = [0, (1 << k) - 1, *(1 << j for j in range(k))] if k >= 0 else [None]
+        for negative in (False, True):
+            for below in lows:
+                if below is None:  # no bit below the half bit: any plane
+                    plane = int(rng.integers(-q, q + 1))
+                else:  # the bits as two's complement: high part T < 0 for a negative plane
+                    top = int(rng.integers(0, max((q >> (k + 1)), 1)))
+                    high = -top - 1 if negative else top
+                    plane = (high << (k + 1)) + (1 << k) + below
+                    assert -q <= plane <= q
+                rows.append((q, plane))
+    inputs = random_inputs(P, np.random.default_rng(32), len(rows))
+    inputs["q"] = np.array([r[0] for r in rows], dtype=np.int64)
+    for pl in ATTR_PLANES:  # every plane is signed(F) on input
+        inputs[pl] = np.array([r[1] for r in rows], dtype=np.int64)
+    run_cycle_check(WithState(Perspective(), HOMOGENEOUS), inputs,
+                    perspective_model(P, inputs, HOMOGENEOUS), seed=33, p_valid=1.0,
+                    p_ready=1.0)
 
 
 def test_rtl_cycle_exact_mixed_modes():
