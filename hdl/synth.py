@@ -145,13 +145,14 @@ def _pipeline(light_channels: int = 2):
     return PortHarness(VisaPlusCore(PipelineParams(light_channels=light_channels)))
 
 
-#: design name -> zero-argument function returning the component to synthesise:
-#: the five datapath units at their default widths, ``visaplus``, the whole pixel
-#: pipeline (``hdl.visaplus.VisaPlusCore`` at its default parameters, two light
-#: channels) in a :class:`PortHarness`, its maps and buffers outside, behind its memory
-#: ports, and ``visaplus_c1``, the same with one light channel (a pixel lit by n lights
-#: takes n clocks in the lighting stage instead of about n / 2).
-DESIGNS: dict[str, Callable[[], object]] = {name: partial(component, name) for name in UNITS}
+#: design name -> function returning the component to synthesise: the five datapath
+#: units (at their default widths, or at the widths given as keywords, as
+#: ``tb.units.component`` takes them), ``visaplus``, the whole pixel pipeline
+#: (``hdl.visaplus.VisaPlusCore`` at its default parameters, two light channels) in a
+#: :class:`PortHarness`, its maps and buffers outside, behind its memory ports, and
+#: ``visaplus_c1``, the same with one light channel (a pixel lit by n lights takes n
+#: clocks in the lighting stage instead of about n / 2).
+DESIGNS: dict[str, Callable[..., object]] = {name: partial(component, name) for name in UNITS}
 DESIGNS["visaplus"] = _pipeline
 DESIGNS["visaplus_c1"] = partial(_pipeline, light_channels=1)
 
@@ -513,21 +514,27 @@ def device_excess(cells: dict[str, int]) -> dict[str, dict[str, int]]:
             if v > CAPACITY[k]}
 
 
-def write_verilog(name: str, out_dir: Path, *, primitives: bool = True) -> Path:
+def write_verilog(name: str, out_dir: Path, *, primitives: bool = True,
+                  params: dict | None = None) -> Path:
     """Write design ``name``'s Verilog as ``out_dir/<module>.v``.
 
     With ``primitives`` (the default) the design is elaborated for
     :class:`hdl.ecp5.ECP5Primitives`: registered products (``pipe.mul``) and ROMs
     (``pipe.rom``) become MULT18X18D and DP16KD instances with their own registers.
     Without, it is the file ``hdl.export`` writes (for a unit the same as ``make
-    verilog``): behavioural twins only, and Yosys infers the multipliers and RAMs."""
-    return _write_design(name, out_dir, primitives=primitives)[0]
+    verilog``): behavioural twins only, and Yosys infers the multipliers and RAMs.
+    ``params``: a unit's constructor keywords (its widths); default: its defaults."""
+    return _write_design(name, out_dir, primitives=primitives, params=params)[0]
 
 
-def _write_design(name: str, out_dir: Path, *, primitives: bool = True) -> tuple[Path, object]:
+def _write_design(name: str, out_dir: Path, *, primitives: bool = True,
+                  params: dict | None = None) -> tuple[Path, object]:
     top = module_name(name)
     path = out_dir / f"{top}.v"
-    dut = DESIGNS[name]()
+    if params and name not in UNITS:
+        raise ValueError(f"design {name!r} is built at its default parameters only; "
+                         f"parameters are for the units ({', '.join(UNITS)})")
+    dut = DESIGNS[name](**(params or {}))
     if not primitives:
         return export_design(dut, top, path), dut
     text = verilog.convert(dut, name=top, emit_src=False, platform=ECP5Primitives())
@@ -785,19 +792,23 @@ def _outputs(work: Path, top: str) -> list[Path]:
 def run_all(designs: list[str], *, speeds: list[int], seeds: list[int], freq: float,
             jobs: int, build: Path, yosys: str, nextpnr: str, synth_opts: str = "",
             what_if: bool = False, primitives: bool = True, slow_seeds: list[int] | None = None,
-            by_stage: bool = False, log=print) -> dict:
+            params: dict[str, dict] | None = None, by_stage: bool = False,
+            log=print) -> dict:
     """Every tool run of every design, ``jobs`` at a time; returns the JSON report.
 
     ``slow_seeds``: the seeds of the designs in ``SLOW_DESIGNS`` (default ``seeds``).
+    ``params``: design -> its constructor keywords (a unit's widths; see
+    :func:`write_verilog`), kept in its entry of the report; default: the defaults.
     ``by_stage``: Yosys only, the hierarchy kept, cells counted per stage (no place and
     route: the netlist is not flat)."""
+    params = params or {}
     design_seeds = {d: (slow_seeds or seeds) if d in SLOW_DESIGNS else seeds for d in designs}
     works, harness = {}, {}
     for d in designs:
         work = build / d
         for old in _outputs(work, module_name(d)):  # no stale seed or grade survives
             old.unlink()
-        _, dut = _write_design(d, work, primitives=primitives)
+        _, dut = _write_design(d, work, primitives=primitives, params=params.get(d))
         if isinstance(dut, PortHarness):
             harness[d] = {"in_bits": dut.in_bits, "out_bits": dut.out_bits,
                           "lanes": dut.lanes, "design": type(dut.design).__name__}
@@ -852,6 +863,8 @@ def run_all(designs: list[str], *, speeds: list[int], seeds: list[int], freq: fl
         designs_out[d] = summarise(d, yosys_runs.get(d), pnr_runs[d], speeds,
                                    design_seeds[d], freq)
         designs_out[d]["seeds"] = design_seeds[d]
+        if params.get(d):
+            designs_out[d]["params"] = params[d]
         if d in harness:  # its flip-flops are in the counts; say how many
             designs_out[d]["harness"] = harness[d]
     return {

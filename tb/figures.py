@@ -576,19 +576,62 @@ def diff_image(a: np.ndarray, b: np.ndarray, caption: str, vmax: float = 32.0) -
     return heatmap(d, np.ones(d.shape, bool), vmax, caption)
 
 
+def _log_ticks(lo: float, hi: float) -> list[float]:
+    """Tick values of a log axis over [10**lo, 10**hi] (exponents): the decades, with 2
+    and 5 between them when the axis spans fewer than four."""
+    ticks = []
+    for k in range(math.floor(lo), math.ceil(hi) + 1):
+        for m in (1, 2, 5) if hi - lo < 4 else (1,):
+            t = math.log10(m) + k
+            if lo - 1e-9 <= t <= hi + 1e-9:
+                ticks.append(t)
+    return ticks
+
+
+def _log_bounds(lo: float, hi: float) -> tuple[float, float]:
+    """The exponents of the 1-2-5 values just outside [10**lo, 10**hi]."""
+    steps = [math.log10(m) + k for k in range(math.floor(lo) - 1, math.ceil(hi) + 2)
+             for m in (1, 2, 5)]
+    low = max(t for t in steps if t <= lo + 1e-9)
+    high = min(t for t in steps if t >= hi - 1e-9)
+    return low, high if high > low else low + 1
+
+
 def line_plot(series, *, width: int = 760, height: int = 360, xlabel: str = "",
-              ylabel: str = "", title: str = "") -> np.ndarray:
-    """A line plot of ``series`` = [(label, x, y, rgb), ...] (NaN gaps)."""
+              ylabel: str = "", title: str = "", log_x: bool = False, log_y: bool = False,
+              markers: bool = False) -> np.ndarray:
+    """A line plot of ``series`` = [(label, x, y, rgb), ...] (NaN gaps).
+
+    A series may carry a fifth element, one text per point, written beside the point
+    (None: no text). ``log_x``/``log_y``: logarithmic axes over whole decades (values
+    that are not positive are left out); a linear y axis starts at 0. ``markers``: a dot
+    at every point (always drawn for a series with point texts)."""
     img = Image.new("RGB", (width, height), (255, 255, 255))
     d = ImageDraw.Draw(img)
     fs = 14
     font = _font(fs)
     left, right, top, bottom = 62, 16, 30, 44
-    xs = np.concatenate([np.asarray(s[1], float) for s in series])
-    ys = np.concatenate([np.asarray(s[2], float) for s in series])
+
+    def scaled(values, log):
+        v = np.asarray(values, float)
+        if not log:
+            return v
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(v > 0, np.log10(np.where(v > 0, v, 1.0)), np.nan)
+
+    xs = np.concatenate([scaled(s[1], log_x) for s in series])
+    ys = np.concatenate([scaled(s[2], log_y) for s in series])
     ok = np.isfinite(xs) & np.isfinite(ys)
+    if not ok.any():
+        raise ValueError("line_plot: no point has finite coordinates"
+                         + (" (a log axis needs positive values)" if log_x or log_y else ""))
     x0, x1 = float(xs[ok].min()), float(xs[ok].max())
-    y0, y1 = 0.0, float(ys[ok].max()) * 1.08 or 1.0
+    if log_x:
+        x0, x1 = _log_bounds(x0, x1)
+    if log_y:
+        y0, y1 = _log_bounds(float(ys[ok].min()), float(ys[ok].max()))
+    else:
+        y0, y1 = 0.0, float(ys[ok].max()) * 1.08 or 1.0
     x1 = x1 if x1 > x0 else x0 + 1
 
     def px(x, y):
@@ -596,20 +639,43 @@ def line_plot(series, *, width: int = 760, height: int = 360, xlabel: str = "",
                 height - bottom - (y - y0) / (y1 - y0) * (height - top - bottom))
 
     d.rectangle([left, top, width - right, height - bottom], outline=(0, 0, 0))
-    for k in range(6):
-        yv = y0 + (y1 - y0) * k / 5
+    y_ticks = _log_ticks(y0, y1) if log_y else [y0 + (y1 - y0) * k / 5 for k in range(6)]
+    x_ticks = _log_ticks(x0, x1) if log_x else [x0 + (x1 - x0) * k / 5 for k in range(6)]
+    for yv in y_ticks:
         _, yy = px(x0, yv)
         d.line([left - 4, yy, left, yy], fill=(0, 0, 0))
-        d.text((4, yy - fs // 2), f"{yv:.3g}", fill=(0, 0, 0), font=font)
-        xv = x0 + (x1 - x0) * k / 5
+        d.text((4, yy - fs // 2), f"{10 ** yv if log_y else yv:.3g}", fill=(0, 0, 0),
+               font=font)
+    for xv in x_ticks:
         xx, _ = px(xv, y0)
         d.line([xx, height - bottom, xx, height - bottom + 4], fill=(0, 0, 0))
-        d.text((xx - 10, height - bottom + 6), f"{xv:.4g}", fill=(0, 0, 0), font=font)
+        text = f"{10 ** xv:g}" if log_x else f"{xv:.4g}"
+        tx = min(xx - 10, width - 2 - d.textlength(text, font=font)) if log_x else xx - 10
+        d.text((tx, height - bottom + 6), text, fill=(0, 0, 0), font=font)
     d.text((left, height - 18), xlabel, fill=(0, 0, 0), font=font)
     d.text((left, 6), f"{title}   ({ylabel})", fill=(0, 0, 0), font=font)
     ly = top + 6
-    for label, x, y, rgb in series:
-        x, y = np.asarray(x, float), np.asarray(y, float)
+    placed: list[tuple[float, float, float, float]] = []  # boxes of the point texts so far
+
+    def free_spot(cx, cy, text):
+        """Where ``text`` goes beside the point (cx, cy): above right, below right, above
+        left or below left, the first that overlaps no earlier text (else above right)."""
+        w, h = d.textlength(text, font=font), fs + 2
+        spots = [(cx + 5, cy - h - 1), (cx + 5, cy + 2), (cx - 5 - w, cy - h - 1),
+                 (cx - 5 - w, cy + 2)]
+        for sx, sy in spots:
+            box = (sx, sy, sx + w, sy + h)
+            if box[2] <= width and box[0] >= 0 and not any(
+                    box[0] < b[2] and b[0] < box[2] and box[1] < b[3] and b[1] < box[3]
+                    for b in placed):
+                placed.append(box)
+                return sx, sy
+        placed.append((*spots[0], spots[0][0] + w, spots[0][1] + h))
+        return spots[0]
+
+    for label, x, y, rgb, *texts in series:
+        texts = texts[0] if texts else None
+        x, y = scaled(x, log_x), scaled(y, log_y)
         pts = []
         for xi, yi in zip(x, y, strict=True):
             if np.isfinite(xi) and np.isfinite(yi):
@@ -621,6 +687,14 @@ def line_plot(series, *, width: int = 760, height: int = 360, xlabel: str = "",
                 pts = []
         if len(pts) > 1:
             d.line(pts, fill=rgb, width=2)
+        for k, (xi, yi) in enumerate(zip(x, y, strict=True)):
+            if not (np.isfinite(xi) and np.isfinite(yi)):
+                continue
+            cx, cy = px(xi, yi)
+            if markers or texts is not None:
+                d.ellipse([cx - 3, cy - 3, cx + 3, cy + 3], fill=rgb)
+            if texts is not None and texts[k]:
+                d.text(free_spot(cx, cy, texts[k]), texts[k], fill=rgb, font=font)
         d.line([width - right - 150, ly + fs // 2, width - right - 126, ly + fs // 2],
                fill=rgb, width=3)
         d.text((width - right - 120, ly), label, fill=(0, 0, 0), font=font)

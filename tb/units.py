@@ -2,7 +2,8 @@
 
 Layout convention: unit ``name`` is ``hdl/<name>.py`` (its component class below),
 ``model/<name>.py`` (``<name>_model``, ``random_inputs``, ``edge_inputs``,
-``accuracy``) and ``tests/test_<name>.py``.
+``accuracy``, and the widths as ``<Name>Params``: ``cube_face`` -> ``CubeFaceParams``)
+and ``tests/test_<name>.py``.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
-__all__ = ["UNITS", "component", "model_fn", "model_module", "unit_vectors"]
+__all__ = ["UNITS", "component", "model_fn", "model_module", "params_class", "unit_vectors"]
 
 #: unit name -> component class in hdl/<name>.py
 UNITS: dict[str, str] = {
@@ -41,6 +42,13 @@ def model_module(name: str) -> ModuleType:
 def model_fn(name: str):
     """The bit-exact model ``<name>_model(params, inputs) -> outputs``."""
     return getattr(model_module(name), f"{name}_model")
+
+
+def params_class(name: str) -> type:
+    """The dataclass of unit ``name``'s widths in its model (``model.reciprocal.
+    ReciprocalParams``, ...): the one that validates them, and that the component builds."""
+    camel = "".join(part.capitalize() for part in name.split("_"))
+    return getattr(model_module(name), f"{camel}Params")
 
 
 def unit_vectors(name: str, params, n: int, seed: int, exhaustive: bool = False) -> dict:

@@ -100,6 +100,8 @@ HELP = {
     "hdl.synth": ("--unit", "--seeds", "--speeds", "--freq", "--jobs", "--build", "--out",
                   "--yosys", "--nextpnr", "--list"),
     "tb.formal": ("names", "--long"),
+    "tb.design_space": ("--unit", "--seeds", "--speed", "--freq", "--rtl-vectors", "--jobs",
+                        "--build", "--out", "--yosys", "--nextpnr", "--list"),
     "tb.bench": ("--scene", "--size", "--slow-size", "--unit", "--vectors", "--only", "--out"),
     "tb.fast_frame": ("--scene", "--size", "--threads", "--build-root", "--max-cycles",
                       "--keep", "--no-check"),
