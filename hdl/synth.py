@@ -3,6 +3,7 @@
     python -m hdl.synth [--unit NAME ... | --all] [--seeds 1,2,3] [--speeds 6,8]
                         [--freq 200] [--jobs N] [--build build/synth]
                         [--out build/reports/synth.json] [--no-primitives] [--by-stage]
+                        [--registered-ports]
 
 For each design: the Verilog (elaborated for ``hdl.ecp5.ECP5Primitives``, so that
 ``pipe.mul`` products and ``pipe.rom`` tables are MULT18X18D and DP16KD instances with
@@ -31,6 +32,11 @@ netlist (``<module>_whatif.json``) with every DP16KD output register and MULT18X
 register switched on, which Yosys never does, to show which path would limit the design
 next. Those copies do not work (their latency is wrong); their report is kept apart
 (``build/synth_whatif``, ``build/reports/synth_whatif.json``).
+
+``--registered-ports`` times each unit in :class:`RegisteredPorts`, every port bit
+through a flip-flop as inside a design, instead of at bare pins, whose placement on the
+edge of the die can stretch the stall enable's routing (``build/synth_registered``,
+``build/reports/synth_registered.json``).
 
 ``--by-stage`` counts the cells of each stage (submodule) of a design: Yosys keeps the
 hierarchy (``synth_ecp5 -noflatten``, and no place and route), so that a user sees where
@@ -68,6 +74,7 @@ from tb.units import UNITS, component
 
 __all__ = [
     "CAPACITY", "CLASSIC_ABC", "DESIGNS", "DEVICE", "SLOW_DESIGNS", "PortHarness",
+    "RegisteredPorts",
     "ToolMissing", "comb_cells", "critical_path_summary", "device_excess", "find_tool", "main",
     "output_problem", "parse_freq", "parse_nextpnr_log", "parse_nextpnr_report", "parse_seeds",
     "parse_speeds", "parse_yosys_stat", "resources", "stage_cells", "stage_table", "summarise",
@@ -136,6 +143,39 @@ class PortHarness(wiring.Component):
             with m.Else():
                 m.d.sync += chain.eq(Cat(self.sin[k], chain[:-1]))
             m.d.comb += self.sout[k].eq(chain[-1])
+        return m
+
+
+class RegisteredPorts(wiring.Component):
+    """A unit with every port bit through one flip-flop, for timing as inside a design.
+
+    A bare unit's ports are pins: its stall enable ``~o.valid | o.ready`` then starts at
+    an input buffer on the edge of the die, and the placer may stretch the enable's
+    routing to reach it (arctan, seed 1: 169 MHz). Here ``o.ready`` and every other port
+    come from or go to a register, which the placer puts next to the logic, as in a
+    design that contains the unit. Timing wrapper only: every port is a clock late, so
+    the unit's handshake is not the same as without it. Adds one flip-flop a port bit.
+    Its ports: the unit's, flattened, named ``<path>__<path>`` (``i__payload``...).
+    """
+
+    def __init__(self, design):
+        self.design = design
+        self._ports = []
+        members = {}
+        for path, member, value in design.signature.flatten(design):
+            name = "__".join(str(part) for part in path)
+            members[name] = (In if member.flow == In else Out)(Value.cast(value).shape())
+            self._ports.append((name, member.flow, Value.cast(value)))
+        super().__init__(members)
+
+    def elaborate(self, platform):
+        m = Module()
+        m.submodules.design = self.design
+        for name, flow, value in self._ports:
+            if flow == In:
+                m.d.sync += value.eq(getattr(self, name))
+            else:
+                m.d.sync += getattr(self, name).eq(value)
         return m
 
 
@@ -528,13 +568,16 @@ def write_verilog(name: str, out_dir: Path, *, primitives: bool = True,
 
 
 def _write_design(name: str, out_dir: Path, *, primitives: bool = True,
-                  params: dict | None = None) -> tuple[Path, object]:
+                  params: dict | None = None,
+                  registered_ports: bool = False) -> tuple[Path, object]:
     top = module_name(name)
     path = out_dir / f"{top}.v"
     if params and name not in UNITS:
         raise ValueError(f"design {name!r} is built at its default parameters only; "
                          f"parameters are for the units ({', '.join(UNITS)})")
     dut = DESIGNS[name](**(params or {}))
+    if registered_ports and not isinstance(dut, PortHarness):
+        dut = RegisteredPorts(dut)
     if not primitives:
         return export_design(dut, top, path), dut
     text = verilog.convert(dut, name=top, emit_src=False, platform=ECP5Primitives())
@@ -793,14 +836,15 @@ def run_all(designs: list[str], *, speeds: list[int], seeds: list[int], freq: fl
             jobs: int, build: Path, yosys: str, nextpnr: str, synth_opts: str = "",
             what_if: bool = False, primitives: bool = True, slow_seeds: list[int] | None = None,
             params: dict[str, dict] | None = None, by_stage: bool = False,
-            log=print) -> dict:
+            registered_ports: bool = False, log=print) -> dict:
     """Every tool run of every design, ``jobs`` at a time; returns the JSON report.
 
     ``slow_seeds``: the seeds of the designs in ``SLOW_DESIGNS`` (default ``seeds``).
     ``params``: design -> its constructor keywords (a unit's widths; see
     :func:`write_verilog`), kept in its entry of the report; default: the defaults.
     ``by_stage``: Yosys only, the hierarchy kept, cells counted per stage (no place and
-    route: the netlist is not flat)."""
+    route: the netlist is not flat). ``registered_ports``: each unit in
+    :class:`RegisteredPorts` (the pipeline has its :class:`PortHarness` anyway)."""
     params = params or {}
     design_seeds = {d: (slow_seeds or seeds) if d in SLOW_DESIGNS else seeds for d in designs}
     works, harness = {}, {}
@@ -808,7 +852,8 @@ def run_all(designs: list[str], *, speeds: list[int], seeds: list[int], freq: fl
         work = build / d
         for old in _outputs(work, module_name(d)):  # no stale seed or grade survives
             old.unlink()
-        _, dut = _write_design(d, work, primitives=primitives, params=params.get(d))
+        _, dut = _write_design(d, work, primitives=primitives, params=params.get(d),
+                               registered_ports=registered_ports)
         if isinstance(dut, PortHarness):
             harness[d] = {"in_bits": dut.in_bits, "out_bits": dut.out_bits,
                           "lanes": dut.lanes, "design": type(dut.design).__name__}
@@ -876,6 +921,7 @@ def run_all(designs: list[str], *, speeds: list[int], seeds: list[int], freq: fl
         "ecp5_primitives": primitives,
         "what_if_registers": what_if,
         "by_stage": by_stage,
+        "registered_ports": registered_ports,
         "wall_seconds": round(time.monotonic() - t_start, 1),
         "designs": designs_out,
     }
@@ -905,11 +951,12 @@ def main(argv=None) -> int:
     ap.add_argument("--build", type=Path,
                     help="work directory, one folder per design (default: build/synth, "
                     "build/synth_whatif with --what-if-registers, build/synth_stages with "
-                    "--by-stage)")
+                    "--by-stage, build/synth_registered with --registered-ports)")
     ap.add_argument("--out", type=Path,
                     help="JSON report (default: build/reports/synth.json, "
                     "build/reports/synth_whatif.json with --what-if-registers, "
-                    "build/reports/synth_stages.json with --by-stage); the "
+                    "build/reports/synth_stages.json with --by-stage, "
+                    "build/reports/synth_registered.json with --registered-ports); the "
                     "table goes beside it, as .md")
     ap.add_argument("--synth-opts", default="",
                     help="extra options for synth_ecp5, given with '=' (e.g. "
@@ -926,6 +973,11 @@ def main(argv=None) -> int:
                     "behavioural twin and Yosys infers the multipliers (combinational "
                     "DSPs, registers in the fabric); default: registered products "
                     "(pipe.mul) are MULT18X18D instances with their own registers")
+    ap.add_argument("--registered-ports", action="store_true",
+                    help="time each unit with every port bit through a flip-flop "
+                    "(RegisteredPorts), as inside a design, instead of at bare pins; one "
+                    "more flip-flop a port bit (reports: build/reports/"
+                    "synth_registered.json)")
     ap.add_argument("--by-stage", action="store_true",
                     help="area of each stage: Yosys keeps the hierarchy (synth_ecp5 "
                     "-noflatten) and counts every submodule's cells; no place and route "
@@ -942,7 +994,8 @@ def main(argv=None) -> int:
     if args.by_stage and args.what_if_registers:
         ap.error("--by-stage and --what-if-registers do not go together (no place and "
                  "route with --by-stage)")
-    suffix = "_whatif" if args.what_if_registers else ("_stages" if args.by_stage else "")
+    suffix = ("_whatif" if args.what_if_registers else "_stages" if args.by_stage
+              else "_registered" if args.registered_ports else "")
     out = args.out or Path(f"build/reports/synth{suffix}.json")
     problem = output_problem(out)  # before any tool is looked for or run
     if problem:
@@ -960,7 +1013,8 @@ def main(argv=None) -> int:
     report = run_all(designs, speeds=args.speeds, seeds=seeds, slow_seeds=slow_seeds,
                      freq=args.freq, jobs=args.jobs, build=build, yosys=yosys, nextpnr=nextpnr,
                      synth_opts=args.synth_opts, what_if=args.what_if_registers,
-                     primitives=args.primitives, by_stage=args.by_stage)
+                     primitives=args.primitives, by_stage=args.by_stage,
+                     registered_ports=args.registered_ports)
     text = table(report)
     print()
     print(text)

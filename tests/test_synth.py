@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from amaranth.hdl import Fragment, Module
+from amaranth.hdl import Fragment, Module, unsigned
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 from amaranth.sim import Simulator
@@ -26,6 +26,7 @@ from hdl.synth import (
     DESIGNS,
     SLOW_DESIGNS,
     PortHarness,
+    RegisteredPorts,
     Run,
     ToolMissing,
     cell_types,
@@ -164,6 +165,37 @@ class _Invert(wiring.Component):
         m = Module()
         m.d.comb += self.y.eq(~self.x)
         return m
+
+
+def test_registered_ports_put_a_register_on_every_port():
+    dut = RegisteredPorts(_Invert())
+    assert {k: (v.flow, v.shape) for k, v in dut.signature.members.items()} == {
+        "x": (In, unsigned(5)), "y": (Out, unsigned(5))}
+    seen = []
+
+    async def bench(ctx):
+        for x in (3, 17, 30):
+            ctx.set(dut.x, x)
+            await ctx.tick()
+            seen.append((ctx.get(dut.design.x), ctx.get(dut.design.y), ctx.get(dut.y)))
+            await ctx.tick()
+            seen.append((ctx.get(dut.design.x), ctx.get(dut.y)))
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-6)
+    sim.add_testbench(bench)
+    sim.run()
+    # one clock to the unit's input, one more to the output register
+    assert seen[1::2] == [(x, ~x & 31) for x in (3, 17, 30)]
+    assert seen[0][2] != ~3 & 31 and seen[0][:2] == (3, ~3 & 31)
+
+
+def test_registered_ports_wrap_units_not_the_harnessed_pipeline(tmp_path):
+    text = write_verilog("arctan", tmp_path / "a").read_text()
+    _, dut = synth._write_design("arctan", tmp_path / "r", registered_ports=True)
+    assert isinstance(dut, RegisteredPorts) and "i__payload" in dut.signature.members
+    assert (tmp_path / "r" / "visaplus_arctan.v").read_text().count("MULT18X18D #(") == \
+        text.count("MULT18X18D #(") == 1
 
 
 def test_port_harness_chains():
