@@ -52,6 +52,7 @@ from hdl.pipeline import StallPipeline
 from model.pipeline import StallPipelineModel
 from tb.amaranth_sim import run_cycle_check
 from tb.payload import pack, unpack
+from tb.units import component, model_fn, unit_vectors
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -446,68 +447,21 @@ def test_netlist_of_reflect(tmp_path, edge_step, n_random):
 
 
 @pytest.mark.long
-def test_netlist_of_reciprocal(tmp_path):
-    from hdl.reciprocal import Reciprocal
-    from model.reciprocal import edge_inputs, random_inputs, reciprocal_model
-    dut = Reciprocal()
-    netlist, cells = synthesise(dut, "visaplus_reciprocal", tmp_path)
-    assert cells["MULT18X18D"] == 1 and cells["DP16KD"] == 1
+@pytest.mark.parametrize(("unit", "dsps", "brams", "n_random", "seed"), [
+    ("reciprocal", 1, 1, 3000, 13),
+    ("cube_face", 3, 1, 1500, 15),  # its two products and the reciprocal's; its table
+    ("arctan", 1, 1, 3000, 17),
+    ("phong", 4, 3, 3000, 19),      # four products; its two tables in three blocks
+])
+def test_netlist_of_unit(tmp_path, unit, dsps, brams, n_random, seed):
+    """The unit's products as DSPs and its tables as block RAMs; every edge vector and
+    ``n_random`` random ones (``tb.units.unit_vectors``) through the netlist."""
+    dut = component(unit)
+    top = f"visaplus_{unit}"
+    netlist, cells = synthesise(dut, top, tmp_path)
+    assert cells["MULT18X18D"] == dsps and cells["DP16KD"] == brams
     p = dut.params
-    edge = edge_inputs(p)
-    rnd = random_inputs(p, np.random.default_rng(13), 3000)
-    x = {k: np.concatenate([edge[k], rnd[k]]) for k in rnd}
-    res = simulate_netlist(netlist, "visaplus_reciprocal", dut.input_layout,
-                           dut.output_layout, x, reciprocal_model(p, x), dut.latency, seed=14)
-    assert res["received"] == len(x["q"]) and res["stalled"] > 100
-
-
-@pytest.mark.long
-def test_netlist_of_cube_face(tmp_path):
-    """The cube-face selector: its two products and the reciprocal's as DSPs, the
-    reciprocal's table as a block RAM."""
-    from hdl.cube_face import CubeFaceSelector
-    from model.cube_face import cube_face_model, edge_inputs, random_inputs
-    dut = CubeFaceSelector()
-    netlist, cells = synthesise(dut, "visaplus_cube_face", tmp_path)
-    assert cells["MULT18X18D"] == 3 and cells["DP16KD"] == 1
-    p = dut.params
-    edge = edge_inputs(p)
-    rnd = random_inputs(p, np.random.default_rng(15), 1500)
-    x = {k: np.concatenate([edge[k], rnd[k]]) for k in rnd}
-    res = simulate_netlist(netlist, "visaplus_cube_face", dut.input_layout,
-                           dut.output_layout, x, cube_face_model(p, x), dut.latency, seed=16)
-    assert res["received"] == len(x["vx"]) and res["stalled"] > 100
-
-
-@pytest.mark.long
-def test_netlist_of_arctan(tmp_path):
-    """The arctan ROM: its product as a DSP, its table as a block RAM."""
-    from hdl.arctan import ArctanRom
-    from model.arctan import arctan_model, edge_inputs, random_inputs
-    dut = ArctanRom()
-    netlist, cells = synthesise(dut, "visaplus_arctan", tmp_path)
-    assert cells["MULT18X18D"] == 1 and cells["DP16KD"] == 1
-    p = dut.params
-    edge = edge_inputs(p)
-    rnd = random_inputs(p, np.random.default_rng(17), 3000)
-    x = {k: np.concatenate([edge[k], rnd[k]]) for k in rnd}
-    res = simulate_netlist(netlist, "visaplus_arctan", dut.input_layout,
-                           dut.output_layout, x, arctan_model(p, x), dut.latency, seed=18)
-    assert res["received"] == len(x["a"]) and res["stalled"] > 100
-
-
-@pytest.mark.long
-def test_netlist_of_phong(tmp_path):
-    """DirectPhong: four products as DSPs, its two tables in block RAM."""
-    from hdl.phong import DirectPhong
-    from model.phong import edge_inputs, phong_model, random_inputs
-    dut = DirectPhong()
-    netlist, cells = synthesise(dut, "visaplus_phong", tmp_path)
-    assert cells["MULT18X18D"] == 4 and cells["DP16KD"] == 3
-    p = dut.params
-    edge = edge_inputs(p)
-    rnd = random_inputs(p, np.random.default_rng(19), 3000)
-    x = {k: np.concatenate([edge[k], rnd[k]]) for k in rnd}
-    res = simulate_netlist(netlist, "visaplus_phong", dut.input_layout,
-                           dut.output_layout, x, phong_model(p, x), dut.latency, seed=20)
-    assert res["received"] == len(x["x"]) and res["stalled"] > 100
+    x = unit_vectors(unit, p, n_random, seed)
+    res = simulate_netlist(netlist, top, dut.input_layout, dut.output_layout, x,
+                           model_fn(unit)(p, x), dut.latency, seed=seed + 1)
+    assert res["received"] == len(next(iter(x.values()))) and res["stalled"] > 100
