@@ -10,10 +10,11 @@ therefore has one ready path through all of them. That is cheap and exact at uni
 level; the pixel pipeline decides where to cut the path with skid buffers.
 
 Multiplies: ``dsp_mul`` is the plain product (Yosys maps it to a MULT18X18D used
-combinationally, with its registers in the fabric); ``product`` is ``dsp_mul`` or, for an
-operand of at most ``FABRIC_MUL_BITS`` bits, shift-and-add logic; ``pipe.mul`` is a product with its
-operands and its result registered, which on ECP5 becomes one MULT18X18D holding both
-registers (``hdl/ecp5.py``) when the pipeline is built with the unit's ``platform``.
+combinationally, with its registers in the fabric); ``product`` is ``dsp_mul`` or, for
+an operand of at most ``FABRIC_MUL_BITS`` bits, shift-and-add logic; ``pipe.mul`` is a
+product with its operands and its result registered, which on ECP5 becomes one
+MULT18X18D holding both registers (``hdl/ecp5.py``) when the pipeline is built with the
+unit's ``platform``.
 Tables: ``pipe.rom`` reads a ROM through a register (on ECP5 the DP16KD's own).
 """
 
@@ -132,10 +133,11 @@ def fabric_mul(m, a, b, *, name: str) -> Value:
     narrower operand, combinational in module ``m``.
 
     Each partial sum is a signal marked ``keep``: without it Yosys gathers the chain
-    into one multi-operand sum and maps that to full adders in LUTs (a 9 x 5 product
-    then took some 230 LUT4; as a chain of two-operand adders it is carry cells, about
-    a third of that). A signed operand's top bit weighs -2**(n-1): its partial product
-    is subtracted. The result has the shape of ``a * b``, which holds it exactly."""
+    into one multi-operand sum and maps that to full adders in LUTs (a 9 x 5 and a
+    14 x 5 product took 465 LUT4, 17 CCU2C and 189 PFUMX that way, and 117 LUT4 and 52
+    CCU2C as chains of two-operand adders: Yosys synth_ecp5, measured ad hoc). A signed
+    operand's top bit weighs -2**(n-1): its partial product is subtracted. The result
+    has the shape of ``a * b``, which holds it exactly."""
     a, b = Value.cast(a), Value.cast(b)
     shape = (a * b).shape()
     if len(a) < len(b):
