@@ -7,6 +7,7 @@ from amaranth.hdl import Cat, Const, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
+from hdl.formats import round_shift, saturate, shape_of
 from hdl.pipeline import StallPipeline, dsp_mul
 from hdl.reciprocal import RECIPROCAL_LATENCY, leading_zeros, reciprocal_stages
 from model.perspective import AQ_BITS, ATTR_PLANES, OUTPUT_FIELDS, PerspectiveParams
@@ -20,27 +21,6 @@ PASS_FIELDS = ("x", "y", "a00", "a10", "a20", "a01", "a11", "a21", "material")
 
 #: Clocks from a rasterizer fragment to its WC fragment.
 PERSPECTIVE_LATENCY = 10
-
-
-def _shape(fmt):
-    return signed(fmt.width) if fmt.signed else unsigned(fmt.width)
-
-
-def _round_shift(v, k: int):
-    """round_shift (to nearest, ties away from zero) of a signed value by constant k >= 1:
-    (v + 2**(k-1) - [v < 0]) >> k, the arithmetic shift of a signed sum."""
-    return (v + ((1 << (k - 1)) - v[-1])) >> k
-
-
-def _saturate(m, v, fmt, name):
-    """(value clamped to fmt, overflow flag), combinational."""
-    out = Signal(_shape(fmt), name=name)
-    over = Signal(name=f"{name}_over")
-    m.d.comb += [
-        over.eq((v > fmt.max_code) | (v < fmt.min_code)),
-        out.eq(Mux(v > fmt.max_code, fmt.max_code, Mux(v < fmt.min_code, fmt.min_code, v))),
-    ]
-    return out, over
 
 
 def _delay_group(pipe, values: dict, cycles: int, name: str) -> dict:
@@ -121,9 +101,9 @@ class Perspective(wiring.Component):
             recip_index_bits=recip_index_bits, recip_guard_bits=recip_guard_bits)
         p = self.params
         self.input_layout = data.StructLayout(
-            {k: _shape(f) for k, f in p.input_formats.items()})
+            {k: shape_of(f) for k, f in p.input_formats.items()})
         self.output_layout = data.StructLayout(
-            {k: _shape(p.output_formats[k]) for k in OUTPUT_FIELDS})
+            {k: shape_of(p.output_formats[k]) for k in OUTPUT_FIELDS})
         self.state_layout = data.StructLayout({a: unsigned(1) for a in ATTRIBUTES})
         super().__init__({
             "i": In(stream.Signature(self.input_layout)),
@@ -188,10 +168,12 @@ class Perspective(wiring.Component):
             pre2 = pipe.reg(pre1, name=f"{pl}_pre2")
             # 3: homogeneous: the 18-bit operand (only AQn ~ +2**M rounds up to +2**17);
             # linear: the result, rounded once and saturated to the format
-            r3 = _round_shift(v2, drop)
+            # (round_shift(v2, drop) for a homogeneous v2, whose bits below the half bit
+            # are the sticky bit 0 and zeros: r3 is only used in that mode)
+            r3 = ((v2 >> (drop - 1)) + (~v2[-1] | v2[0])) >> 1
             top = (1 << (AQ_BITS - 1)) - 1
-            lin_v, lin_over = _saturate(m, _round_shift(v2, p.linear_shift(pl)), fmt,
-                                        f"{pl}_lin2")
+            lin_v, lin_over = saturate(m, round_shift(v2, p.linear_shift(pl)), fmt,
+                                       f"{pl}_lin2")
             v3[pl] = pipe.reg(Mux(hom[pl], Mux(r3 > top, top, r3), lin_v), name=f"{pl}_v3",
                               shape=signed(max(AQ_BITS, fmt.width + 1)))
             flag3[pl] = pipe.reg(Mux(hom[pl], pre2, lin_over), name=f"{pl}_flag3")
@@ -212,10 +194,11 @@ class Perspective(wiring.Component):
             # 10: round to the format (shift k, or k - 1 when the divider's shift is
             # Wr - 1), saturate; q <= 0 gives 0
             k = p.product_shift(pl)
-            rounded = Mux(low9, _round_shift(prod9, k - 1), _round_shift(prod9, k))
-            hom_v, hom_over = _saturate(m, Mux(zero9, 0, rounded), fmt, f"{pl}_hom9")
+            # (one rounding: 2 prod / 2**k is prod / 2**(k-1), ties included)
+            rounded = round_shift(Mux(low9, prod9 << 1, prod9), k)
+            hom_v, hom_over = saturate(m, Mux(zero9, 0, rounded), fmt, f"{pl}_hom9")
             results[pl] = pipe.reg(Mux(hom[pl], hom_v, lin9), name=f"{pl}_out10",
-                                   shape=_shape(fmt))
+                                   shape=shape_of(fmt))
             flags.append(flag9[pl] | (hom[pl] & (hom_over | zero9)))
         clamped10 = pipe.reg(reduce(operator.or_, flags), name="clamped10")
 

@@ -58,3 +58,73 @@ def test_check_width_messages():
         check_width("w", 5, lo=2, hi=4)
     with pytest.raises(TypeError, match="w must be an int"):
         check_width("w", True, lo=0, hi=4)
+
+
+# hdl/formats.py: the same rounding and saturation as logic, over every code of small
+# operands (every bit pattern of the cheap forms' carry and OR terms is reached)
+
+def _comb_outputs(shape, build):
+    """Every code of a signal of ``shape`` through the combinational ``build(m, x)``,
+    which returns values; their outputs as an int64 array (codes x values)."""
+    from amaranth.hdl import Module, Signal
+    from amaranth.sim import Simulator
+
+    x = Signal(shape)
+    m = Module()
+    values = build(m, x)
+    outs = [Signal(v.shape(), name=f"out{j}") for j, v in enumerate(values)]
+    m.d.comb += [o.eq(v) for o, v in zip(outs, values)]
+    lo = -(1 << (shape.width - 1)) if shape.signed else 0
+    codes = range(lo, lo + (1 << shape.width))
+    rows = []
+
+    async def bench(ctx):
+        for c in codes:
+            ctx.set(x, c)
+            rows.append([ctx.get(o) for o in outs])
+
+    sim = Simulator(m)
+    sim.add_testbench(bench)
+    sim.run()
+    return np.array(list(codes), dtype=np.int64), np.array(rows, dtype=np.int64)
+
+
+@pytest.mark.parametrize(("signed_", "width"), [(True, 2), (True, 7), (True, 9), (False, 1),
+                                               (False, 2), (False, 7), (False, 9)])
+def test_hdl_round_shift_matches_the_model_exhaustively(signed_, width):
+    from amaranth.hdl import signed, unsigned
+
+    from hdl.formats import round_shift as hdl_round_shift
+
+    shifts = list(range(0, width + 2))
+    shape = signed(width) if signed_ else unsigned(width)
+    codes, got = _comb_outputs(shape, lambda m, x: [hdl_round_shift(x, k) for k in shifts])
+    for j, k in enumerate(shifts):
+        np.testing.assert_array_equal(got[:, j], round_shift(codes, k), err_msg=f"k={k}")
+
+
+def test_hdl_round_shift_refuses_a_negative_or_variable_shift():
+    from amaranth.hdl import Signal
+
+    from hdl.formats import round_shift as hdl_round_shift
+
+    for k in (-1, 1.5, Signal(3)):
+        with pytest.raises(ValueError, match="constant shift"):
+            hdl_round_shift(Signal(8), k)
+
+
+@pytest.mark.parametrize("signed_", [True, False])
+@pytest.mark.parametrize("fmt", [Fixed(4, 0, True), Fixed(4, 2, False), Fixed(8, 0, True),
+                                 Fixed(8, 0, False), Fixed(2, 0, True), Fixed(1, 0, False)])
+def test_hdl_saturate_matches_the_model_exhaustively(signed_, fmt):
+    """Operands narrower than, as wide as and wider than the format, either sign."""
+    from amaranth.hdl import signed, unsigned
+
+    from hdl.formats import saturate as hdl_saturate
+
+    for width in (2, 3, 4, 5, 8, 9):
+        shape = signed(width) if signed_ else unsigned(width)
+        codes, got = _comb_outputs(shape, lambda m, x: list(hdl_saturate(m, x, fmt, "s")))
+        want, over = saturate(codes, fmt)
+        np.testing.assert_array_equal(got[:, 0], want, err_msg=f"{shape} -> {fmt}")
+        np.testing.assert_array_equal(got[:, 1], over, err_msg=f"{shape} -> {fmt}")
