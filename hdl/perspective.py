@@ -10,6 +10,7 @@ from amaranth.lib.wiring import In, Out
 from hdl.formats import round_shift, saturate, shape_of
 from hdl.pipeline import StallPipeline, dsp_mul
 from hdl.reciprocal import RECIPROCAL_LATENCY, leading_zeros, reciprocal_stages
+from model.formats import PLANE_FRAG_BITS
 from model.perspective import AQ_BITS, ATTR_PLANES, OUTPUT_FIELDS, PerspectiveParams
 from model.rasterizer import PLANE_ATTRIBUTE, PLANE_FORMAT
 from model.scene import ATTRIBUTES
@@ -43,7 +44,8 @@ class Perspective(wiring.Component):
     Parameters
     ----------
     frag_bits : int
-        F, bits of q and of each plane on input (default 40, the rasterizer's).
+        F, bits of q and of each plane on input (default ``PLANE_FRAG_BITS``, 32, the
+        rasterizer's).
     pixel_bits, matrix_bits, material_bits : int
         Pass-through widths (12, 16, 3).
     recip_width, recip_frac, recip_index_bits, recip_guard_bits : int
@@ -70,15 +72,15 @@ class Perspective(wiring.Component):
         ``material`` (passed through); ``persp_clamped``: some field saturated to its
         format, a plane was clamped to +-q, or q <= 0 in a homogeneous plane.
 
-    Pipeline (widths at the defaults, M = F - 1 = 39; per plane, one register chain
+    Pipeline (widths at the defaults, M = F - 1 = 31; per plane, one register chain
     carries the homogeneous or the linear value, as the state says)::
 
-        0  Qc = max(q, 0) (39 unsigned), lz = leading zeros (0..39), comb.
-        1  homogeneous planes clamped to [-Qc, Qc] (40 signed)
-        2  Qn = Qc << lz; Qr = Qn[15:39] (24 unsigned); AQn = plane << lz (40 signed,
-           no overflow: |AQn| <= Qn < 2**39)
-        3  homogeneous: aqn = round_shift(AQn, 22) saturated to 18 signed; linear: the
-           result, round_shift(plane, 38 - (w - s)) saturated     | 3-8: reciprocal of
+        0  Qc = max(q, 0) (31 unsigned), lz = leading zeros (0..31), comb.
+        1  homogeneous planes clamped to [-Qc, Qc] (32 signed)
+        2  Qn = Qc << lz; Qr = Qn[7:31] (24 unsigned); AQn = plane << lz (32 signed,
+           no overflow: |AQn| <= Qn < 2**31)
+        3  homogeneous: aqn = round_shift(AQn, 14) saturated to 18 signed; linear: the
+           result, round_shift(plane, 30 - (w - s)) saturated     | 3-8: reciprocal of
            (both wait to stage 8, 25 signed at most)             | Qr: mant UQ1.17,
         9  aqn * mant: 18 signed x 18 unsigned -> 36 signed      | shift; 17 DSPs
        10  round_shift by 34 - (w - s) (one less if shift = 23), saturate; or the
@@ -86,15 +88,16 @@ class Perspective(wiring.Component):
 
     Latency 10 clocks; throughput one fragment per clock when ``o`` is not stalled.
     Resources at the defaults: 17 18x18 multipliers plus the divider's 14x14, the
-    divider's 512 x 36-bit ROM (19,456 bits), one 39-bit leading-zero counter, 18
-    barrel shifters (q and the 17 planes, 40 bits by 0..39), 6,119 flip-flops (Yosys
+    divider's 512 x 36-bit ROM (19,456 bits), one 31-bit leading-zero counter, 18
+    barrel shifters (q and the 17 planes, 32 bits by 0..31), 5,947 flip-flops (Yosys
     ``stat`` after ``proc; opt``).
     """
 
     latency = PERSPECTIVE_LATENCY
 
-    def __init__(self, *, frag_bits=40, pixel_bits=12, matrix_bits=16, material_bits=3,
-                 recip_width=24, recip_frac=17, recip_index_bits=9, recip_guard_bits=5):
+    def __init__(self, *, frag_bits=PLANE_FRAG_BITS, pixel_bits=12, matrix_bits=16,
+                 material_bits=3, recip_width=24, recip_frac=17, recip_index_bits=9,
+                 recip_guard_bits=5):
         self.params = PerspectiveParams(
             frag_bits=frag_bits, pixel_bits=pixel_bits, matrix_bits=matrix_bits,
             material_bits=material_bits, recip_width=recip_width, recip_frac=recip_frac,

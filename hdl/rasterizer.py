@@ -4,6 +4,7 @@ from amaranth.hdl import Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
+from model.formats import PLANE_ACC_BITS, PLANE_FRAG_BITS
 from model.rasterizer import PLANES, RasterizerParams
 
 __all__ = ["RASTERIZER_LATENCY", "Rasterizer"]
@@ -36,12 +37,12 @@ class Rasterizer(wiring.Component):
     Parameters
     ----------
     pixel_bits, x_bits, err_bits, acc_bits, frag_bits, matrix_bits, material_bits : int
-        See :class:`model.rasterizer.RasterizerParams` (12, 15, 32, 48, 40, 16, 3).
+        See :class:`model.rasterizer.RasterizerParams` (12, 15, 32, 40, 32, 16, 3).
 
     Members
     -------
     i : ``In(stream.Signature(StructLayout({...})))``
-        One setup record (``RasterizerParams.record_formats``: 5,700 bits at the
+        One setup record (``RasterizerParams.record_formats``: 4,836 bits at the
         defaults): ``y_start`` unsigned(pixel_bits), ``rows_upper``, ``rows_lower``
         unsigned(pixel_bits + 1), ``dir`` 1 bit; for each edge ``l``, ``u``, ``b``:
         ``x``, ``k`` signed(x_bits), ``e``, ``m``, ``md`` signed(err_bits); for each
@@ -80,17 +81,17 @@ class Rasterizer(wiring.Component):
     ("throughput_test") with the cycle model. ``i.ready`` depends combinationally on
     ``o.ready`` (as in every unit of the project).
     Resources at the defaults (Yosys ``stat`` after ``proc; opt``): no multiplier, no
-    ROM; 54 48-bit adders (per plane: span, long edge, clip column; inc0/inc1 come
+    ROM; 54 40-bit adders (per plane: span, long edge, clip column; inc0/inc1 come
     precomputed), four 32/33-bit and six 15-bit DDA adders; flip-flops: per plane
-    8 x 48 bits (held step, dy, inc0, inc1; stepper's edge and column values; emitter's
-    value and step), 6,912 bits, plus the edges, counters and the triangle's
-    constants: 7,567 flip-flops in all.
+    8 x 40 bits (held step, dy, inc0, inc1; stepper's edge and column values; emitter's
+    value and step), 5,440 bits, plus the edges, counters and the triangle's
+    constants: 6,415 flip-flops in all.
     """
 
     latency = RASTERIZER_LATENCY
 
-    def __init__(self, *, pixel_bits=12, x_bits=15, err_bits=32, acc_bits=48, frag_bits=40,
-                 matrix_bits=16, material_bits=3):
+    def __init__(self, *, pixel_bits=12, x_bits=15, err_bits=32, acc_bits=PLANE_ACC_BITS,
+                 frag_bits=PLANE_FRAG_BITS, matrix_bits=16, material_bits=3):
         self.params = RasterizerParams(pixel_bits=pixel_bits, x_bits=x_bits,
                                        err_bits=err_bits, acc_bits=acc_bits,
                                        frag_bits=frag_bits, matrix_bits=matrix_bits,

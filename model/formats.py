@@ -33,6 +33,8 @@ __all__ = [
     "PHONG_N",
     "PHONG_X",
     "PHONG_Y",
+    "PLANE_ACC_BITS",
+    "PLANE_FRAG_BITS",
     "RAY_MANT",
     "RECIP_IN",
     "RECIP_MANT",
@@ -46,6 +48,19 @@ __all__ = [
     "round_shift_by",
     "saturate",
 ]
+
+#: The attribute planes of ``model/rasterizer.py``: each accumulator has PLANE_ACC_BITS
+#: (A) two's-complement bits and a fragment carries its top PLANE_FRAG_BITS (F) to the
+#: perspective unit. F sets how far q may fall inside one triangle before the 18-bit
+#: (A q) operand loses bits (the paper's "extra precision bits"); A - F = 8 guard bits
+#: keep the walk's error (the steps' rounding over 2 + width + height steps) within a few
+#: fragment LSBs. Measured (``python -m model.perspective --frag-bits 40,32,30,28``:
+#: 12 random scenes, near/far up to 2**16, 512 x 384, A = F + 8), the largest error of an
+#: attribute other than depth is 1.59 ulp at F = 40 and at 32, 1.61 at 30, 2.48 at 28.
+#: So 32 and 40: 2 bits above that knee, and 17 planes x 8 bits fewer in the rasterizer
+#: and the perspective unit than 40 and 48 (issue 5's LUT budget).
+PLANE_ACC_BITS = 40
+PLANE_FRAG_BITS = 32
 
 #: Widest multiplier operand that fits one ECP5 MULT18X18D.
 DSP_OPERAND_BITS = 18

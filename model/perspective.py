@@ -4,7 +4,7 @@ Contract (shared with ``hdl/perspective.py``)
 ---------------------------------------------
 Input: one rasterizer fragment (``model/rasterizer.py``): ``x``, ``y`` (PIXEL); ``q`` and
 the 17 attribute planes ``depth, u, v, s, t, nx, ny, nz, ex, ey, ez, px, py, pz, cr, cg,
-cb``, each the top F = ``frag_bits`` (40) bits of its accumulator, signed: q is
+cb``, each the top F = ``frag_bits`` (32) bits of its accumulator, signed: q is
 q_hat * 2**(F-2) (q_hat in (0, 1], per triangle), a plane is V_norm * 2**(F-2) with
 V_norm = V q_hat / R (homogeneous mode) or V / R (linear mode), R = 2**int_bits of the
 attribute's WC format (``rasterizer.PLANE_FORMAT``); the bump matrix ``a00..a21`` and
@@ -58,6 +58,8 @@ from model.formats import (
     BUMP_MATRIX,
     DSP_OPERAND_BITS,
     PIXEL,
+    PLANE_ACC_BITS,
+    PLANE_FRAG_BITS,
     RECIP_IN,
     RECIP_MANT,
     Fixed,
@@ -97,14 +99,15 @@ class PerspectiveParams:
     """Widths of the perspective unit (all validated on construction).
 
     frag_bits : F, bits of q and of every plane on input, in [26, 48] (the rasterizer's
-        ``frag_bits``; DEPTH's 24 bits plus the sign and headroom bits need 26).
+        ``frag_bits``, default ``PLANE_FRAG_BITS`` = 32; DEPTH's 24 bits plus the sign and
+        headroom bits need 26).
     pixel_bits, matrix_bits, material_bits : pass-through widths (12, 16, 3).
     recip_width : Wr, bits of the reciprocal's input, in [18, F - 1].
     recip_frac, recip_index_bits, recip_guard_bits : the divider's (17, 9, 5); see
         ``model/reciprocal.py``. recip_frac must be >= 9 so that DEPTH's shift is >= 1.
     """
 
-    frag_bits: int = 40
+    frag_bits: int = PLANE_FRAG_BITS
     pixel_bits: int = PIXEL.width
     matrix_bits: int = BUMP_MATRIX.width
     material_bits: int = 3
@@ -417,18 +420,21 @@ def sweep_scenes(rng: np.random.Generator, n_scenes: int, width: int = 96, heigh
     return scenes
 
 
-def _sweep(p: PerspectiveParams, mode: str, n_scenes: int, seed: int):
+def _sweep(p: PerspectiveParams, mode: str, n_scenes: int, seed: int,
+           size: tuple[int, int] = (96, 72)):
     from model.rasterizer import RasterizerParams, rasterize
     from model.setup import plane_values, setup_frame
 
-    rp = RasterizerParams(frag_bits=p.frag_bits, pixel_bits=p.pixel_bits,
+    # the rasterizer at the defaults' guard bits, A - F (the model's int64 holds A <= 48)
+    acc_bits = min(48, p.frag_bits + PLANE_ACC_BITS - PLANE_FRAG_BITS)
+    rp = RasterizerParams(acc_bits=acc_bits, frag_bits=p.frag_bits, pixel_bits=p.pixel_bits,
                           matrix_bits=p.matrix_bits, material_bits=p.material_bits)
     rng = np.random.default_rng(seed)
     errs = {pl: [] for pl in ATTR_PLANES}
     worst: dict = {}
     count = flagged = 0
     ratios = []
-    for scene in sweep_scenes(rng, n_scenes):
+    for scene in sweep_scenes(rng, n_scenes, *size):
         scene.interpolation = {a: mode for a in ATTRIBUTES}
         fs = setup_frame(scene, rp)
         frags, tri = rasterize(rp, fs.records, fs.state)
@@ -462,14 +468,16 @@ def _sweep(p: PerspectiveParams, mode: str, n_scenes: int, seed: int):
     return errs, worst, count, flagged, ratios
 
 
-def accuracy(p: PerspectiveParams | None = None, n_scenes: int = 12) -> dict:
+def accuracy(p: PerspectiveParams | None = None, n_scenes: int = 12,
+             size: tuple[int, int] = (96, 72)) -> dict:
     """End-to-end error of every WC field, in ulps of its format, against the exact
     perspective-correct (or linear) value from the setup's float64 vertex data, over a
-    random scene sweep (near/far up to 2**16; setup -> rasterizer -> this unit), with
-    every attribute homogeneous (the default) and, separately, every one linear."""
+    random scene sweep (near/far up to 2**16; setup -> rasterizer -> this unit; scenes
+    of ``size`` pixels), with every attribute homogeneous (the default) and,
+    separately, every one linear."""
     p = p or PerspectiveParams()
-    errs, worst, count, flagged, ratios = _sweep(p, "homogeneous", n_scenes, 99)
-    lin, _, lin_count, _, _ = _sweep(p, "linear", max(n_scenes // 3, 1), 98)
+    errs, worst, count, flagged, ratios = _sweep(p, "homogeneous", n_scenes, 99, size)
+    lin, _, lin_count, _, _ = _sweep(p, "linear", max(n_scenes // 3, 1), 98, size)
     no_depth = [pl for pl in ATTR_PLANES if pl != "depth"]
     allerr = np.concatenate([errs[pl] for pl in no_depth])
     return {
@@ -479,7 +487,8 @@ def accuracy(p: PerspectiveParams | None = None, n_scenes: int = 12) -> dict:
         "inputs": int(count),
         "domain": f"{n_scenes} random scenes, near/far {min(ratios):.0f} .. {max(ratios):.0f} "
                   "(up to 2^16), ground planes and walls from near to far plus random "
-                  "triangles at every depth, 96x72, every attribute homogeneous",
+                  f"triangles at every depth, {size[0]}x{size[1]}, every attribute "
+                  "homogeneous",
         "max_err_ulp": float(allerr.max()),
         "mean_err_ulp": float(allerr.mean()),
         "max_abs_err": float(max(errs[pl].max() * PLANE_FORMAT[pl].ulp for pl in no_depth)),
@@ -502,3 +511,49 @@ def accuracy(p: PerspectiveParams | None = None, n_scenes: int = 12) -> dict:
         "multipliers": p.multipliers,
         "rom_bits": p.recip.rom_bits,
     }
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m model.perspective``: the end-to-end error against the plane width."""
+    import argparse
+    import time
+
+    ap = argparse.ArgumentParser(
+        prog="python -m model.perspective",
+        description="End-to-end error of perspective correction (setup, rasterizer, this "
+                    "unit; the accuracy() sweep) at each fragment plane width F, the "
+                    "rasterizer's accumulators at F + "
+                    f"{PLANE_ACC_BITS - PLANE_FRAG_BITS} bits.")
+    ap.add_argument("--frag-bits", default=str(PLANE_FRAG_BITS),
+                    help=f"F values, comma-separated, each in [26, 40] (default "
+                         f"{PLANE_FRAG_BITS}, PLANE_FRAG_BITS)")
+    ap.add_argument("--scenes", type=int, default=12, help="random scenes (default 12)")
+    ap.add_argument("--size", default="512x384",
+                    help="scene size WxH in pixels (default 512x384)")
+    args = ap.parse_args(argv)
+    try:
+        widths = [int(f) for f in args.frag_bits.split(",")]
+        w, h = (int(v) for v in args.size.lower().split("x"))
+    except ValueError:
+        ap.error(f"--frag-bits takes integers and --size WxH, not {args.frag_bits!r}, "
+                 f"{args.size!r}")
+    if any(not 26 <= f <= 48 - (PLANE_ACC_BITS - PLANE_FRAG_BITS) for f in widths):
+        ap.error(f"--frag-bits: each in [26, {48 - (PLANE_ACC_BITS - PLANE_FRAG_BITS)}]")
+    if args.scenes < 1 or not (8 <= w <= 4096 and 8 <= h <= 4096):
+        ap.error("--scenes must be >= 1 and --size within 8x8 .. 4096x4096")
+    print(f"{args.scenes} scenes of {w}x{h}; error in ulps of each field's format")
+    print("F   A   max (no depth)  mean    depth max  linear max  seconds")
+    for f in widths:
+        t0 = time.monotonic()
+        r = accuracy(PerspectiveParams(frag_bits=f), n_scenes=args.scenes, size=(w, h))
+        lin = max(v for k, v in r["linear_mode"]["max_err_ulp_by_field"].items()
+                  if k != "depth")
+        print(f"{f:<3d} {f + PLANE_ACC_BITS - PLANE_FRAG_BITS:<3d} "
+              f"{r['max_err_ulp']:<15.3f} {r['mean_err_ulp']:<7.4f} "
+              f"{r['depth_max_err_ulp']:<10.2f} {lin:<11.3f} {time.monotonic() - t0:.0f}",
+              flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -35,7 +35,7 @@ with Yc < Y1. Rows above and below the screen are clipped by the host (``y_start
 ``rows_upper``, ``rows_lower``; ``b`` starts at row ``y_start + rows_upper``); columns
 are clamped in hardware to [0, ``x_max``] on every row.
 
-Attributes. Every attribute is a *plane* in wide fixed point, ``acc_bits`` (A = 48)
+Attributes. Every attribute is a *plane* in wide fixed point, ``acc_bits`` (A = 40)
 two's-complement bits that wrap (adds only, nothing rounds, so the walk is exact and
 the value at a covered pixel is correct modulo 2**A, which is all that is needed since
 covered values are in range). Per plane the record holds
@@ -50,7 +50,7 @@ V_norm * 2**(A-2) with V_norm = V/R (linear mode) or V q_hat / R (homogeneous mo
 R = 2**int_bits of the attribute's WC format; |V_norm| <= 1, so one integer bit of
 headroom is left.
 
-Fragment fields: ``x``, ``y`` (PIXEL), per plane the top ``frag_bits`` (F = 40) bits of
+Fragment fields: ``x``, ``y`` (PIXEL), per plane the top ``frag_bits`` (F = 32) bits of
 its accumulator, ``acc >> (A - F)`` (floor; the host adds half an output LSB to
 ``col`` and ``edge``, so this is round-half-up of the exact plane), so plane codes are
 q_hat * 2**(F-2) and V_norm * 2**(F-2); the per-triangle bump matrix ``a00..a21``
@@ -77,6 +77,8 @@ from model.formats import (
     COLOR,
     DEPTH,
     PIXEL,
+    PLANE_ACC_BITS,
+    PLANE_FRAG_BITS,
     POSITION,
     TEXCOORD,
     VECTOR,
@@ -140,8 +142,9 @@ class RasterizerParams:
     err_bits : signed bits of the Bresenham terms e, m, md, in [4, 40]; an edge's
         D = 256 dY must be <= 2**(err_bits-1): 32 holds any SUBPIXEL edge (D < 2**30).
     acc_bits : A, bits of each plane accumulator, in [8, 48] (the model's int64 holds
-        2**pixel_bits * 2**A products).
-    frag_bits : F, top accumulator bits sent per plane with each fragment, in [4, A].
+        2**pixel_bits * 2**A products); default ``PLANE_ACC_BITS`` (40).
+    frag_bits : F, top accumulator bits sent per plane with each fragment, in [4, A];
+        default ``PLANE_FRAG_BITS`` (32). Both chosen in ``model/formats.py``.
     matrix_bits : bits of each bump matrix entry, in [2, 18] (BUMP_MATRIX: 16).
     material_bits : bits of the material index, in [1, 8] (3).
     """
@@ -149,8 +152,8 @@ class RasterizerParams:
     pixel_bits: int = PIXEL.width
     x_bits: int = 15
     err_bits: int = 32
-    acc_bits: int = 48
-    frag_bits: int = 40
+    acc_bits: int = PLANE_ACC_BITS
+    frag_bits: int = PLANE_FRAG_BITS
     matrix_bits: int = BUMP_MATRIX.width
     material_bits: int = 3
 

@@ -73,7 +73,7 @@ def _comb_outputs(shape, build):
     m = Module()
     values = build(m, x)
     outs = [Signal(v.shape(), name=f"out{j}") for j, v in enumerate(values)]
-    m.d.comb += [o.eq(v) for o, v in zip(outs, values)]
+    m.d.comb += [o.eq(v) for o, v in zip(outs, values, strict=True)]
     lo = -(1 << (shape.width - 1)) if shape.signed else 0
     codes = range(lo, lo + (1 << shape.width))
     rows = []

@@ -9,7 +9,7 @@ from amaranth.lib import stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from hdl.perspective import PERSPECTIVE_LATENCY, Perspective
-from model.formats import round_shift
+from model.formats import PLANE_ACC_BITS, PLANE_FRAG_BITS, round_shift
 from model.perspective import (
     AQ_BITS,
     ATTR_PLANES,
@@ -59,7 +59,8 @@ def concat(*dicts):
 
 def scene_fragments(n_scenes=2, seed=21, p=P):
     """Real fragments: random sweep scenes through setup and the rasterizer model."""
-    rp = RasterizerParams(frag_bits=p.frag_bits)
+    rp = RasterizerParams(acc_bits=min(48, p.frag_bits + PLANE_ACC_BITS - PLANE_FRAG_BITS),
+                          frag_bits=p.frag_bits)
     out = []
     for sc in sweep_scenes(np.random.default_rng(seed), n_scenes, 48, 36):
         fs = setup_frame(sc, rp)
@@ -128,7 +129,7 @@ def test_symmetry_and_flags():
             np.testing.assert_array_equal(a[pl][ok], -b[pl][ok])
     # q <= 0: every homogeneous plane 0, flagged
     z = {k: v[:5].copy() for k, v in ins.items()}
-    z["q"] = np.array([0, -1, -5, 0, -(1 << 39)])
+    z["q"] = np.array([0, -1, -5, 0, -(1 << (P.frag_bits - 1))])
     out = perspective_model(P, z)
     assert out["persp_clamped"].all()
     for pl in ATTR_PLANES:
@@ -147,7 +148,8 @@ def test_symmetry_and_flags():
 def test_exact_values_and_linear_mode():
     """V_norm = 1/4 with q a power of two (exact reciprocal) comes out exact; with
     another q within the reciprocal's 2^-17; linear mode is one rounding."""
-    q = np.array([1 << 38, 1 << 20, 1 << 3, 3 << 30, 12344])
+    m = P.mag_bits
+    q = np.array([1 << (m - 1), 1 << 20, 1 << 3, 3 << (m - 9), 12344])
     ins = {"x": np.zeros(5, int), "y": np.zeros(5, int), "q": q}
     for pl in ATTR_PLANES:
         ins[pl] = q // 4
@@ -188,7 +190,7 @@ def test_state_from_scene_and_validation():
     with pytest.raises(ValueError, match="must be 0 \\(linear\\) or 1"):
         perspective_model(P, ins, {**HOMOGENEOUS, "eye": 2})
     with pytest.raises(ValueError, match="q has codes"):
-        perspective_model(P, {**ins, "q": ins["q"] + (1 << 40)})
+        perspective_model(P, {**ins, "q": ins["q"] + (1 << P.frag_bits)})
 
 
 def test_outputs_in_format_and_pass_through():
@@ -235,7 +237,7 @@ def test_rtl_cycle_exact_random_edges_and_scenes():
     res = run_cycle_check(WithState(dut, HOMOGENEOUS), inputs,
                           perspective_model(P, inputs, HOMOGENEOUS), seed=2,
                           p_valid=0.8, p_ready=0.8)
-    assert res.transfers_out == len(inputs["q"]) > 10_800
+    assert res.transfers_out == len(inputs["q"]) == len(edge_inputs(P)["q"]) + 10_300
     assert res.stalled_cycles > 100
 
 

@@ -429,13 +429,14 @@ PERSPECTIVE_IN = ("x", "y", "q", *PLANE_FORMAT, "a00", "a10", "a20", "a01", "a11
 
 
 def perspective_unit(mode: str):
-    """Homogeneous or linear state for every attribute. With F = 40: q and the planes
-    are V_norm 2**38; powers of two make every step exact, so A = V_norm 2**(w - s)
-    exactly (then saturated: the flag)."""
+    """Homogeneous or linear state for every attribute. With F = frag_bits (32): q and
+    the planes are V_norm 2**(F-2); powers of two make every step exact, so
+    A = V_norm 2**(w - s) exactly (then saturated: the flag)."""
     state = dict.fromkeys(ATTRIBUTES, 1 if mode == "homogeneous" else 0)
     passthrough = {"x": 4095, "y": 4095, "material": 7, "a00": -(1 << 15), "a10": (1 << 15) - 1,
                    "a20": -1, "a01": 1, "a11": 0, "a21": -(1 << 15)}
-    one = 1 << 38
+    f = PerspectiveParams().frag_bits
+    one = 1 << (f - 2)
 
     def expect(vnorm=None, code=None, zero_all=False):
         """Per plane: V_norm (exact), or the plane code for linear rounding, saturated."""
@@ -445,7 +446,7 @@ def perspective_unit(mode: str):
             if zero_all:
                 v = 0
             elif code is not None:
-                v = round_away(code, 38 - (fmt.width - s))
+                v = round_away(code, f - 2 - (fmt.width - s))
             else:
                 v = vnorm * (1 << (fmt.width - s))
             lo, hi = (-(1 << (fmt.width - 1)), (1 << (fmt.width - 1)) - 1) if s else (
@@ -460,26 +461,26 @@ def perspective_unit(mode: str):
     if mode == "homogeneous":
         rows = [("q zero: no reciprocal", 0, planes(one >> 1), expect(zero_all=True)),
                 ("q all-ones (-1)", -1, planes(1), expect(zero_all=True)),
-                ("q most negative", -(1 << 39), planes(one), expect(zero_all=True)),
+                ("q most negative", -(1 << (f - 1)), planes(one), expect(zero_all=True)),
                 ("planes zero", one, planes(0), expect(0)),
                 ("V = 0.5", one, planes(one >> 1), expect(0.5)),
                 ("V = -1", one, planes(-one), expect(-1)),
                 ("V = +1 saturates", one, planes(one), expect(1)),
-                ("plane largest, clamped to +q", one, planes((1 << 39) - 1), expect(1)),
-                ("plane most negative, clamped to -q", one, planes(-(1 << 39)), expect(-1)),
+                ("plane largest, clamped to +q", one, planes((1 << (f - 1)) - 1), expect(1)),
+                ("plane most negative, clamped to -q", one, planes(-(1 << (f - 1))), expect(-1)),
                 ("tiny q, V = 1", 1, planes(1), expect(1)),
                 ("tiny q, planes zero", 1, planes(0), expect(0)),
                 ("far q (2**20), V = 0.25", 1 << 20, planes(1 << 18), expect(0.25))]
     else:
-        tie = 1 << 22   # half an LSB of the VECTOR planes (shift 23)
+        tie = 1 << (f - 18)   # half an LSB of the VECTOR planes (shift F - 17)
         rows = [("zero", one, planes(0), expect(0)),
                 ("V = 0.5", one, planes(one >> 1), expect(0.5)),
                 ("V = 1 saturates", one, planes(one), expect(1)),
                 ("V = -1", one, planes(-one), expect(-1)),
                 ("tie", one, planes(tie), expect(code=tie)),
                 ("negative tie", one, planes(-tie), expect(code=-tie)),
-                ("largest", one, planes((1 << 39) - 1), expect(code=(1 << 39) - 1)),
-                ("most negative", one, planes(-(1 << 39)), expect(code=-(1 << 39))),
+                ("largest", one, planes((1 << (f - 1)) - 1), expect(code=(1 << (f - 1)) - 1)),
+                ("most negative", one, planes(-(1 << (f - 1))), expect(code=-(1 << (f - 1)))),
                 ("all-ones (-1)", one, planes(-1), expect(code=-1)),
                 ("q zero does not matter", 0, planes(one >> 1), expect(0.5))]
     if mode == "linear":   # hand-checked: half a VECTOR LSB rounds away from zero
