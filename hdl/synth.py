@@ -17,9 +17,10 @@ Every run's files go to ``<build>/<design>/``: ``<module>.v``, ``<module>_pre.il
 
 The designs: the five datapath units, and ``visaplus``, the whole pixel pipeline
 (``hdl.visaplus.VisaPlusCore``) in a :class:`PortHarness` (its thousands of port bits
-on register chains; the maps and buffers stay outside, behind its memory ports). The
-pipeline takes long (see ``SLOW_DESIGNS``): it is built only when named or with
-``--all``.
+on register chains; the maps and buffers stay outside, behind its memory ports), and
+each of its stages alone in the same harness (``stage_<name>``, ``--stages``). The
+pipeline and its stages take long (see ``SLOW_DESIGNS``): they are built only when
+named, with ``--stages`` or with ``--all``.
 
 The Fmax figure is nextpnr's for the clock, i.e. over register-to-register paths
 (block RAM and DSP registers included); paths from and to the pins are not constrained
@@ -185,19 +186,48 @@ def _pipeline(light_channels: int = 2):
     return PortHarness(VisaPlusCore(PipelineParams(light_channels=light_channels)))
 
 
+#: design name -> the pipeline's unit it holds (``VisaPlusCore.units``, or its rasterizer
+#: and perspective unit), and the light channels of the core it is taken from.
+STAGES: dict[str, tuple[str, int]] = {
+    "stage_rasterizer": ("rasterizer", 2),
+    "stage_perspective": ("perspective", 2),
+    "stage_bump": ("bump", 2),
+    "stage_texture": ("texture", 2),
+    "stage_cube_sampler": ("environment", 2),
+    "stage_lighting": ("lighting", 2),
+    "stage_lighting_c1": ("lighting", 1),
+    "stage_blend": ("blend", 2),
+    "stage_framebuffer": ("framebuffer", 2),
+}
+
+
+def _stage(name: str):
+    """One unit of the pixel pipeline, built as ``VisaPlusCore`` builds it (default
+    parameters), in a :class:`PortHarness`: every port bit from or to a register, the
+    maps and buffers behind its memory ports, as inside the pipeline. The unit alone,
+    without the pipeline's side FIFO and field routing (``FragmentStage``)."""
+    from hdl.visaplus import build_unit
+    from model.render import PipelineParams
+    unit, channels = STAGES[name]
+    return PortHarness(build_unit(unit, PipelineParams(light_channels=channels)))
+
+
 #: design name -> function returning the component to synthesise: the five datapath
 #: units (at their default widths, or at the widths given as keywords, as
 #: ``tb.units.component`` takes them), ``visaplus``, the whole pixel pipeline
 #: (``hdl.visaplus.VisaPlusCore`` at its default parameters, two light channels) in a
 #: :class:`PortHarness`, its maps and buffers outside, behind its memory ports, and
 #: ``visaplus_c1``, the same with one light channel (a pixel lit by n lights takes n
-#: clocks in the lighting stage instead of about n / 2).
+#: clocks in the lighting stage instead of about n / 2); and each stage of the pipeline
+#: alone, ``stage_<name>`` (:data:`STAGES`), to time the pipeline stage by stage.
 DESIGNS: dict[str, Callable[..., object]] = {name: partial(component, name) for name in UNITS}
 DESIGNS["visaplus"] = _pipeline
 DESIGNS["visaplus_c1"] = partial(_pipeline, light_channels=1)
+DESIGNS.update({name: partial(_stage, name) for name in STAGES})
 
-#: Designs left out unless asked for by name (``--unit``) or ``--all``: they take long.
-SLOW_DESIGNS = ("visaplus", "visaplus_c1")
+#: Designs left out unless asked for by name (``--unit``), ``--stages`` or ``--all``:
+#: they take long. One seed per grade unless ``--seeds`` says otherwise.
+SLOW_DESIGNS = ("visaplus", "visaplus_c1", *STAGES)
 
 #: nextpnr-ecp5 device options, and how they are named in the report.
 DEVICE = {"family": "ECP5", "part": "LFE5U-85F", "package": "CABGA381",
@@ -934,13 +964,17 @@ def main(argv=None) -> int:
     ap.add_argument("--unit", "--design", dest="designs", action="append", choices=list(DESIGNS),
                     metavar="NAME", help="design to build (repeatable; default: "
                     f"{', '.join(d for d in DESIGNS if d not in SLOW_DESIGNS)}; the whole "
-                    f"pipeline, {', '.join(SLOW_DESIGNS)}, only by name or with --all)")
+                    "pipeline, visaplus, visaplus_c1, and its stages, stage_*, only by name, "
+                    "with --stages or with --all)")
     ap.add_argument("--all", action="store_true",
-                    help=f"every design, {', '.join(SLOW_DESIGNS)} included")
+                    help="every design, the whole pipeline and its stages included")
+    ap.add_argument("--stages", action="store_true",
+                    help=f"each stage of the pipeline alone: {', '.join(STAGES)} (with "
+                    "--unit: those too)")
     ap.add_argument("--seeds", type=parse_seeds,
                     help="nextpnr placer seeds, comma-separated (default: 1,2,3; for "
-                    f"{', '.join(SLOW_DESIGNS)}: 1, one seed per grade, as its synthesis "
-                    "alone takes some 15 minutes and its place and route hours)")
+                    "the pipeline and its stages: 1, one seed per grade, as the pipeline's "
+                    "synthesis alone takes some 15 minutes and its place and route hours)")
     ap.add_argument("--speeds", type=parse_speeds, default=[6, 8],
                     help="ECP5 speed grades, comma-separated, of 6, 7, 8 (default: 6,8); the "
                     "target is judged at the highest")
@@ -1007,7 +1041,8 @@ def main(argv=None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     default = [d for d in DESIGNS if args.all or d not in SLOW_DESIGNS]
-    designs = list(dict.fromkeys(args.designs or default))
+    designs = list(dict.fromkeys([*(args.designs or []), *(STAGES if args.stages else [])]
+                                 or default))
     build = args.build or Path(f"build/synth{suffix}")
     seeds, slow_seeds = (args.seeds, args.seeds) if args.seeds else ([1, 2, 3], [1])
     report = run_all(designs, speeds=args.speeds, seeds=seeds, slow_seeds=slow_seeds,

@@ -32,7 +32,7 @@ from hdl.texture_sampler import TextureSampler
 from model.formats import DEPTH
 from model.render import PipelineParams
 
-__all__ = ["MAP_BANKS", "VisaPlusCore", "VisaPlusSim"]
+__all__ = ["MAP_BANKS", "SHADING_UNITS", "VisaPlusCore", "VisaPlusSim", "build_unit"]
 
 #: The banked map memories, in the order of ``VisaPlusSim``'s memory numbers
 #: (memory 4 k + b is bank b of map k; then the depth buffer and the frame buffer).
@@ -42,6 +42,35 @@ COLOR_MEMORY = DEPTH_MEMORY + 1
 
 #: The side channel of the lighting stage holds more fragments than its pipeline can.
 LIGHTING_FIFO_DEPTH = 64
+
+#: The units after the perspective unit, in pipeline order.
+SHADING_UNITS = ("bump", "reflect", "texture", "environment", "diffuse", "specular",
+                 "lighting", "blend", "framebuffer")
+
+
+def build_unit(name: str, params: PipelineParams):
+    """A fresh unit of the pipeline (``rasterizer``, ``perspective`` or one of
+    ``SHADING_UNITS``) as :class:`VisaPlusCore` builds it from ``params``."""
+    p, sp = params, params.stage_params()
+    builders = {
+        "rasterizer": Rasterizer,
+        "perspective": Perspective,
+        "bump": lambda: BumpEngine(map_width=sp["bump"].map_width,
+                                   map_height=sp["bump"].map_height),
+        "reflect": ReflectedRay,
+        "texture": lambda: TextureSampler(map_width=sp["texture"].map_width,
+                                          map_height=sp["texture"].map_height),
+        "environment": lambda: CubeSampler(role="environment", face_size=p.cube_size),
+        "diffuse": lambda: CubeSampler(role="diffuse", face_size=p.cube_size),
+        "specular": lambda: CubeSampler(role="specular", face_size=p.cube_size),
+        "lighting": lambda: Lighting(light_channels=p.light_channels),
+        "blend": Blend,
+        "framebuffer": lambda: DepthFramebuffer(x_bits=p.x_bits, y_bits=p.y_bits),
+    }
+    if name not in builders:
+        raise ValueError(f"unknown pipeline unit {name!r}; the units are "
+                         f"{', '.join(builders)}")
+    return builders[name]()
 
 
 class VisaPlusCore(wiring.Component):
@@ -69,21 +98,9 @@ class VisaPlusCore(wiring.Component):
 
     def __init__(self, params: PipelineParams | None = None):
         self.params = p = params or PipelineParams()
-        sp = p.stage_params()
-        self.rasterizer = Rasterizer()
-        self.perspective = Perspective()
-        b, t = sp["bump"], sp["texture"]
-        self.units = {
-            "bump": BumpEngine(map_width=b.map_width, map_height=b.map_height),
-            "reflect": ReflectedRay(),
-            "texture": TextureSampler(map_width=t.map_width, map_height=t.map_height),
-            "environment": CubeSampler(role="environment", face_size=p.cube_size),
-            "diffuse": CubeSampler(role="diffuse", face_size=p.cube_size),
-            "specular": CubeSampler(role="specular", face_size=p.cube_size),
-            "lighting": Lighting(light_channels=p.light_channels),
-            "blend": Blend(),
-            "framebuffer": DepthFramebuffer(x_bits=p.x_bits, y_bits=p.y_bits),
-        }
+        self.rasterizer = build_unit("rasterizer", p)
+        self.perspective = build_unit("perspective", p)
+        self.units = {name: build_unit(name, p) for name in SHADING_UNITS}
         frag = layout_fields(self.perspective.output_layout)
         drops = {
             "bump": ["s", "t", "a00", "a10", "a20", "a01", "a11", "a21", "persp_clamped"],

@@ -109,7 +109,36 @@ def test_write_verilog_with_primitives(tmp_path):
 
 def test_pipeline_design_is_registered_but_slow():
     assert {"visaplus", "visaplus_c1"} <= set(SLOW_DESIGNS) & set(synth.CLASSIC_ABC)
-    assert set(DESIGNS) == set(UNITS) | {"visaplus", "visaplus_c1"}
+    assert set(DESIGNS) == set(UNITS) | {"visaplus", "visaplus_c1"} | set(synth.STAGES)
+    assert set(synth.STAGES) <= set(SLOW_DESIGNS)
+
+
+@pytest.mark.parametrize(("name", "cls", "channels"), [
+    ("stage_rasterizer", "Rasterizer", None), ("stage_perspective", "Perspective", None),
+    ("stage_cube_sampler", "CubeSampler", None), ("stage_lighting", "Lighting", 2),
+    ("stage_lighting_c1", "Lighting", 1), ("stage_framebuffer", "DepthFramebuffer", None)])
+def test_stage_designs_are_the_pipelines_units_in_the_harness(name, cls, channels):
+    dut = DESIGNS[name]()
+    assert isinstance(dut, PortHarness) and type(dut.design).__name__ == cls
+    if channels:
+        assert dut.design.params.light_channels == channels
+    assert dut.in_bits > 0 and dut.out_bits > 0
+    Fragment.get(dut, None)  # it elaborates (and is not left unused)
+
+
+def test_cli_stages_selects_every_stage(monkeypatch, tmp_path):
+    seen = {}
+
+    def fake_run_all(designs, **kwargs):
+        seen.update(designs=designs, slow_seeds=kwargs["slow_seeds"])
+        return {"designs": {}}
+
+    monkeypatch.setattr(synth, "run_all", fake_run_all)
+    monkeypatch.setattr(synth, "find_tool", lambda name, override=None: name)
+    monkeypatch.setattr(synth, "table", lambda report: "")
+    out = tmp_path / "r.json"
+    assert synth.main(["--stages", "--unit", "arctan", "--out", str(out)]) == 0
+    assert seen == {"designs": ["arctan", *synth.STAGES], "slow_seeds": [1]}
 
 
 def test_one_light_channel_design():
