@@ -1,6 +1,6 @@
 """Bump engine: N' = N + A (du, dv), the perturbation read from a four-bank bump map."""
 
-from amaranth.hdl import Module, Mux, Signal, signed, unsigned
+from amaranth.hdl import Cat, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -67,7 +67,8 @@ class BumpEngine(wiring.Component):
     Resources: twelve multipliers: filter 4 of 9 x Wb and 2 of (9 + Wb) x Wb (signed x
     unsigned: 9x5 and 14x5 at the defaults, in the fabric: ``hdl.pipeline.product``;
     six MULT18X18D in all), matrix 6 of (M + 2) x (8 + 2 Wb) signed
-    (16x18); three (M + 11 + 2 Wb)-bit three-input adders (35 bits) and their rounding;
+    (16x18); three (M + 11 + 2 Wb)-bit sums of three terms (35 bits: the two products,
+    then N above the G - F low bits) and their rounding;
     no ROM; the map is 4 banks of W H / 4 words x 16 bits outside the unit
     (1,048,576 bits at 256 x 256).
     """
@@ -128,9 +129,15 @@ class BumpEngine(wiring.Component):
         n7 = [pipe.delay(getattr(pay, k), stage6 + 1, name=k) for k in NORMAL_FIELDS]
         enable7 = pipe.delay(mat.enable, stage6 + 1, name="enable")
 
-        # 8: S_r = N_r 2**(G - F) + a_r0 D_0 + a_r1 D_1, exact, |S_r| <= 6: G + 4 bits
-        sum8 = [pipe.reg((n7[r] << p.round_bits) + prod7[f"a{r}0"] + prod7[f"a{r}1"],
-                         name=f"sum{r}_8", shape=signed(p.sum_bits)) for r in range(3)]
+        # 8: S_r = N_r 2**(G - F) + a_r0 D_0 + a_r1 D_1, exact, |S_r| <= 6: G + 4 bits.
+        # N_r is added above the G - F bits it does not reach: two carry chains, the second
+        # short (a three-operand sum is an adder tree in LUTs)
+        sum8 = []
+        for r in range(3):
+            pp = Signal(signed(p.product_bits + 1), name=f"pp{r}_7")
+            m.d.comb += pp.eq(prod7[f"a{r}0"] + prod7[f"a{r}1"])
+            sum8.append(pipe.reg(Cat(pp[:p.round_bits], (pp >> p.round_bits) + n7[r]),
+                                 name=f"sum{r}_8", shape=signed(p.sum_bits)))
         n8 = [pipe.reg(n, name=f"{k}_8") for n, k in zip(n7, NORMAL_FIELDS, strict=True)]
         enable8 = pipe.reg(enable7, name="enable8")
 

@@ -4,11 +4,12 @@ from amaranth.hdl import Array, Cat, Const, Module, Mux, Signal, Value, signed, 
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
+from hdl.formats import round_shift, saturate
 from hdl.normalize import NORMALIZE_LATENCY, normalize_stages
 from hdl.phong import PHONG_LATENCY, phong_stages
 from hdl.pipeline import StallPipeline, dsp_mul
 from hdl.reciprocal import RECIPROCAL_LATENCY, leading_zeros, reciprocal_stages
-from model.formats import COLOR, VECTOR
+from model.formats import COLOR, VECTOR, Fixed
 from model.lighting import (
     ACC_BITS,
     ACC_FRAC,
@@ -24,6 +25,9 @@ from model.lighting import (
     Q_FORMAT,
     LightingParams,
 )
+
+#: The accumulators' format, UQ8.20 (``model/lighting.py``: ACC_BITS, ACC_FRAC).
+_ACC = Fixed(ACC_BITS, ACC_FRAC, False)
 
 __all__ = ["LIGHTING_LATENCY", "LIGHT_LAYOUT", "MATERIAL_LAYOUT", "Lighting", "record_layout"]
 
@@ -267,7 +271,6 @@ class Lighting(wiring.Component):
         # ---- 36: accumulate over the rounds; a pixel's rounds are consecutive here
         pay = carry(Cat(pay1.dr, pay1.dg, pay1.db, pay1.sr, pay1.sg, pay1.sb), 1, "cube")
         cube35 = pay.at(35)
-        acc_max = (1 << ACC_BITS) - 1
         acc36 = {}
         for key in "ADS":
             acc36[key] = []
@@ -280,32 +283,36 @@ class Lighting(wiring.Component):
                 acc = Signal(unsigned(ACC_BITS), name=f"acc{key}{j}36")
                 total = Signal(unsigned(ACC_BITS + 1), name=f"accsum{key}{j}35")
                 m.d.comb += total.eq(Mux(first.at(35), init, acc) + tot35[key][j])
+                clamped, _ = saturate(m, total, _ACC, f"accsat{key}{j}35")
                 with m.If(pipe.en & pipe.valid[34]):
-                    m.d.sync += acc.eq(Mux(total > acc_max, acc_max, total))
+                    m.d.sync += acc.eq(clamped)
                 acc36[key].append(acc)
         # ---- 37: operands, rounded to UQ4.14 and saturated
         sh = ACC_FRAC - OPERAND.frac
-        op37 = {key: [reg(Mux(((a + (1 << (sh - 1))) >> sh) > OPERAND.max_code, OPERAND.max_code,
-                              (a + (1 << (sh - 1))) >> sh),
-                          name=f"op{key}{j}37", shape=unsigned(OPERAND.width))
-                      for j, a in enumerate(acc36[key])] for key in "ADS"}
+        op37 = {key: [reg(saturate(m, round_shift(a, sh), OPERAND, f"op{key}{j}36")[0],
+                          name=f"op{key}{j}37") for j, a in enumerate(acc36[key])]
+                for key in "ADS"}
         # ---- 38: the material products (12 x 18 unsigned)
         mrec = record_mux(mats, mat.at(37))
         pa38 = [reg(dsp_mul(mrec.ambient[j], op37["A"][j]), name=f"pa{j}38") for j in range(3)]
         pd38 = [reg(dsp_mul(mrec.diffuse[j], op37["D"][j]), name=f"pd{j}38") for j in range(3)]
         ps38 = [reg(dsp_mul(mrec.specular[j], op37["S"][j]), name=f"ps{j}38") for j in range(3)]
         em38 = [reg(mrec.emission[j], name=f"em{j}38") for j in range(3)]
-        # ---- 39: base = emission + ambient A + diffuse D, exact at 25 fraction bits
-        b39 = [reg((em38[j] << OPERAND.frac) + pa38[j] + pd38[j], name=f"b{j}39",
-                   shape=unsigned(COLOR.width + OPERAND.width + 2)) for j in range(3)]
+        # ---- 39: base = emission + ambient A + diffuse D, exact at 25 fraction bits.
+        # Emission has no bits below OPERAND.frac: added above them, it is a short second
+        # chain (as one three-operand sum Yosys builds an adder tree in LUTs)
+        b39 = []
+        for j in range(3):
+            ad = Signal(unsigned(COLOR.width + OPERAND.width + 1), name=f"ad{j}38")
+            m.d.comb += ad.eq(pa38[j] + pd38[j])
+            b39.append(reg(Cat(ad[:OPERAND.frac], ad[OPERAND.frac:] + em38[j]), name=f"b{j}39",
+                           shape=unsigned(COLOR.width + OPERAND.width + 2)))
         s39 = [reg(ps38[j], name=f"s{j}39") for j in range(3)]
         # ---- 40: round half up to COLOR, saturate
-        half = 1 << (OPERAND.frac - 1)
         for j, ch in enumerate("rgb"):
             for name, v in ((f"base_{ch}", b39[j]), (f"spec_{ch}", s39[j])):
-                r = (v + half) >> OPERAND.frac
-                out = reg(Mux(r > COLOR.max_code, COLOR.max_code, r), name=f"{name}40",
-                          shape=unsigned(COLOR.width))
+                out = reg(saturate(m, round_shift(v, OPERAND.frac), COLOR, f"{name}39")[0],
+                          name=f"{name}40")
                 m.d.comb += self.o.payload[name].eq(out)
         return m
 
@@ -376,33 +383,50 @@ class Lighting(wiring.Component):
             t16.append(reg(((prod << 1) >> r.as_unsigned()[:6])[:tw], name=f"{pre}_t{k}16",
                            shape=unsigned(tw)))
             sat16.append(reg((r <= 0) & (prod != 0), name=f"{pre}_sat{k}16"))
-        # ---- 17: dots exact at 2V fraction bits; T1 + T2 rounded
+        # ---- 17: dots exact at 2V fraction bits; T1 + T2 rounded. (t + 1) >> 1 is
+        # (t >> 1) + t[0]: the two low bits are carry-ins, T1's here and T2's in q, not
+        # two incrementers
         dn17 = reg(pn16[0] + pn16[1], name=f"{pre}_dn17", shape=signed(2 * V + 6))
         da17 = reg(pa16[0] + pa16[1], name=f"{pre}_da17", shape=signed(2 * V + 6))
-        t17 = reg(((t16[0] + 1) >> 1) + ((t16[1] + 1) >> 1), name=f"{pre}_t17",
-                  shape=unsigned(tw + 1))
+        t17 = reg((t16[0] >> 1) + (t16[1] >> 1) + t16[0][0], name=f"{pre}_t17",
+                  shape=unsigned(tw))
+        tc17 = reg(t16[1][0], name=f"{pre}_tc17")
         sat17 = reg(sat16[0] | sat16[1], name=f"{pre}_sat17")
         # ---- 18: diff, the DirectPhong operands, the cone compare; q
+        # Every use of a dot d (c = -dS or dR, dN) reads only hi = d >> (V - 1) and
+        # whether d is 0: round(d / 2**V) = (hi + 1) >> 1, and the cone threshold
+        # cos_cutoff 2**(2V - 15) is a multiple of 2**(V - 1). So c is negated at hi's width,
+        # -d >> (V - 1) = ~(d >> (V - 1)) + (d's low V - 1 bits all 0), and the chains
+        # span V + 8 bits, not 2V + 7.
         r17 = rec(17)
         sp17 = sp.at(17)
-        cval = Signal(signed(2 * V + 7), name=f"{pre}_c17")
-        m.d.comb += cval.eq(Mux(sp17, -da17, da17))
+        hw = 2 * V + 7 - (V - 1)
+        ahi = Signal(signed(hw), name=f"{pre}_ahi17")
+        chi = Signal(signed(hw), name=f"{pre}_chi17")
+        m.d.comb += [ahi.eq(da17 >> (V - 1)),
+                     chi.eq(Mux(sp17, ~ahi, ahi) + (sp17 & ~da17[:V - 1].any()))]
 
-        def unit(x, name):  # clamp(round(x / 2**V), 0, 1.0) in UQ1.V
-            r = Signal(signed(2 * V + 7), name=f"{pre}_{name}_r")
-            m.d.comb += r.eq((x + (1 << (V - 1))) >> V)
-            return Mux(x <= 0, 0, Mux(r > (1 << V), 1 << V, r))
+        def unit(hi, nonzero, name):  # clamp(round(d / 2**V), 0, 1.0) in UQ1.V; and d > 0
+            pos = Signal(name=f"{pre}_{name}_pos")
+            m.d.comb += pos.eq(~hi[-1] & nonzero)
+            # for d > 0: round(d / 2**V) > 2**V iff hi > 2**(V + 1)
+            over = hi[V + 2:].any() | (hi[V + 1] & hi[:V + 1].any())
+            r = Signal(unsigned(V + 1), name=f"{pre}_{name}_r")
+            m.d.comb += r.eq((hi[:V + 2] + 1) >> 1)
+            return Mux(pos, Mux(over, 1 << V, r), 0), pos
 
-        x18 = reg(unit(cval, "x"), name=f"{pre}_x18", shape=unsigned(V + 1))
+        xval, _ = unit(chi, da17.any(), "x")
+        x18 = reg(xval, name=f"{pre}_x18", shape=unsigned(V + 1))
         n18 = reg(Mux(sp17, r17.spot_exponent, record_mux(mats, mat.at(17)).shininess),
                   name=f"{pre}_n18")
-        cone18 = reg(cval >= (r17.spot_cos_cutoff << (2 * V - COS.frac)), name=f"{pre}_cone18")
-        diff18 = reg(unit(dn17, "d"), name=f"{pre}_diff18", shape=unsigned(V + 1))
-        dpos18 = reg(dn17 > 0, name=f"{pre}_dpos18")
+        cone18 = reg((chi >> (V + 1 - COS.frac)) >= r17.spot_cos_cutoff, name=f"{pre}_cone18")
+        dval, dpos = unit(dn17 >> (V - 1), dn17.any(), "d")
+        diff18 = reg(dval, name=f"{pre}_diff18", shape=unsigned(V + 1))
+        dpos18 = reg(dpos, name=f"{pre}_dpos18")
         qsum = Signal(unsigned(tw + 2), name=f"{pre}_qsum17")
-        m.d.comb += qsum.eq(r17.k0 + t17)
-        q18 = reg(Mux(sat17 | (qsum > Q_FORMAT.max_code), Q_FORMAT.max_code, qsum),
-                  name=f"{pre}_q18", shape=unsigned(Q_FORMAT.width))
+        m.d.comb += qsum.eq(r17.k0 + t17 + tc17)
+        qsat, _ = saturate(m, qsum, Q_FORMAT, f"{pre}_qsat17")
+        q18 = reg(Mux(sat17, Q_FORMAT.max_code, qsat), name=f"{pre}_q18")
         # ---- 19-31: x^n, the specular term (phase 1) or the spot factor (phase 0)
         y31, _ = phong_stages(m, pipe, x18, n18, p.phong, prefix=f"{pre}_phong")
         assert 18 + PHONG_LATENCY == 31
@@ -413,9 +437,9 @@ class Lighting(wiring.Component):
         qn20 = reg((q19 << lz19)[drop:Q_FORMAT.width], name=f"{pre}_qn20",
                    shape=unsigned(p.recip.width))
         lz = carry(lz19, 19, f"{pre}_qlz")
-        # ---- 21-26: 1/Q = mant 2**-17 2**-shift
+        # ---- 21-26: 1/Q = mant 2**-17 2**-shift; Q is normalised (or 0) already
         mant26, shift26, zero26 = reciprocal_stages(m, pipe, qn20, p.recip,
-                                                    prefix=f"{pre}_recip")
+                                                    prefix=f"{pre}_recip", normalized=True)
         assert 20 + RECIPROCAL_LATENCY == 26
         # ---- 27: att = mant 2**e, e = lz + offset - shift: e >= 1 saturates (mant >=
         # 2**17); else round(mant >> -e), -e <= 24 + 5
@@ -436,7 +460,7 @@ class Lighting(wiring.Component):
             m.d.sync += spot_prev.eq(Mux(cone31, y31, 0))
         spot31 = Mux(rec(31).spot, spot_prev, 1 << 15)
         live31 = sv.at(31) & ~sp31
-        f32 = reg(Mux(live31, (dsp_mul(att31, spot31) + (1 << 14)) >> 15, 0),
+        f32 = reg(Mux(live31, round_shift(dsp_mul(att31, spot31), 15), 0),
                   name=f"{pre}_f32", shape=unsigned(ATT.width))
         spec32 = reg(Mux(pipe.delay(dpos18, 13, name=f"{pre}_dpos"), y31, 0),
                      name=f"{pre}_spec32")
@@ -444,17 +468,17 @@ class Lighting(wiring.Component):
         # ---- 33: f diff, f spec (UQ4.14), f * light ambient (UQ.20)
         sh = ATT.frac + COLOR.frac - ACC_FRAC
         r32 = rec(32)
-        fd33 = reg((dsp_mul(f32, diff32) + (1 << (V - 1))) >> V, name=f"{pre}_fd33",
+        fd33 = reg(round_shift(dsp_mul(f32, diff32), V), name=f"{pre}_fd33",
                    shape=unsigned(ATT.width))
-        fs33 = reg((dsp_mul(f32, spec32) + (1 << 14)) >> 15, name=f"{pre}_fs33",
+        fs33 = reg(round_shift(dsp_mul(f32, spec32), 15), name=f"{pre}_fs33",
                    shape=unsigned(ATT.width))
-        a33 = [reg((dsp_mul(f32, r32.ambient[j]) + (1 << (sh - 1))) >> sh,
+        a33 = [reg(round_shift(dsp_mul(f32, r32.ambient[j]), sh),
                    name=f"{pre}_a{j}33") for j in range(3)]
         # ---- 34: f diff * light diffuse, f spec * light specular
         r33 = rec(33)
         for j in range(3):
             sums["A"][j].append(reg(a33[j], name=f"{pre}_a{j}34"))
-            sums["D"][j].append(reg((dsp_mul(fd33, r33.diffuse[j]) + (1 << (sh - 1))) >> sh,
+            sums["D"][j].append(reg(round_shift(dsp_mul(fd33, r33.diffuse[j]), sh),
                                     name=f"{pre}_d{j}34"))
-            sums["S"][j].append(reg((dsp_mul(fs33, r33.specular[j]) + (1 << (sh - 1))) >> sh,
+            sums["S"][j].append(reg(round_shift(dsp_mul(fs33, r33.specular[j]), sh),
                                     name=f"{pre}_s{j}34"))

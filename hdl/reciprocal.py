@@ -104,7 +104,8 @@ class Reciprocal(wiring.Component):
         return m
 
 
-def reciprocal_stages(m, pipe: StallPipeline, q, p: ReciprocalParams, *, prefix="recip"):
+def reciprocal_stages(m, pipe: StallPipeline, q, p: ReciprocalParams, *, prefix="recip",
+                      normalized=False):
     """The divider's datapath inside another unit's pipeline.
 
     Takes ``q`` at stage 0 and returns the registered ``(mant, shift, zero)`` of stage
@@ -112,6 +113,10 @@ def reciprocal_stages(m, pipe: StallPipeline, q, p: ReciprocalParams, *, prefix=
     ``pipe.delay``. The table is ``pipe.rom(..., name=prefix + "_table")`` and the
     product ``pipe.mul(..., name=prefix + "_prod5")``: ECP5 primitives when ``pipe`` was
     built with an ECP5 platform (``hdl/ecp5.py``), otherwise their behavioural twins.
+
+    ``normalized``: the caller guarantees that q has its top bit set or is 0. Then the
+    leading-zero count and the shifts are left out, the same results: lz is 0 for such
+    a q, and for q = 0 the zero flag decides ``mant`` and ``shift`` alone.
     """
     F, G, D, W = p.out_frac, p.table_frac, p.dx_bits, p.width
     if len(q) != W:
@@ -123,9 +128,12 @@ def reciprocal_stages(m, pipe: StallPipeline, q, p: ReciprocalParams, *, prefix=
     # 1: leading zeros, and the shift by their multiple of 8 (from which 8-bit groups,
     # counted from the top, are all zero: in parallel with the count), so that stage 2
     # only shifts by lz % 8 (one 8:1 multiplexer level) into the table's address
-    lz1 = reg(leading_zeros(m, q, name=f"{prefix}_lz0"), "lz1")
+    if normalized:
+        lz1 = Const(0, range(W + 1))
+    else:
+        lz1 = reg(leading_zeros(m, q, name=f"{prefix}_lz0"), "lz1")
     zero1 = reg(q == 0, "zero1")
-    qc1 = reg(coarse_shift(m, q, name=f"{prefix}_coarse0"), "qc1")
+    qc1 = reg(q if normalized else coarse_shift(m, q, name=f"{prefix}_coarse0"), "qc1")
     # 2: normalise; the leading one is dropped, M = width-1 fraction bits remain
     fn = Signal(p.mant_frac, name=f"{prefix}_fn")
     m.d.comb += fn.eq((qc1 << lz1[:3])[:p.mant_frac])

@@ -10,6 +10,7 @@ from amaranth.hdl import Cat, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
+from hdl.formats import round_shift
 from hdl.pipeline import StallPipeline, product
 from model.formats import TEXEL_CHANNEL
 from model.texture_sampler import MATERIALS, NO_TEXTURE, TextureSamplerParams
@@ -59,8 +60,9 @@ def round_half_away(m, x, shift: int, shape, *, name: str) -> Signal:
     if shift == 0:
         m.d.comb += out.eq(x)
     elif x.shape().signed:
-        # x + half - (x < 0), then floor: ties go up for x >= 0, down for x < 0
-        m.d.comb += out.eq((x + (1 << (shift - 1)) - x[-1]) >> shift)
+        # hdl.formats' form: x + half - (x < 0) as a sum would be a carry chain over all
+        # of x (and a three-operand adder)
+        m.d.comb += out.eq(round_shift(x, shift))
     else:
         m.d.comb += out.eq((x + (1 << (shift - 1))) >> shift)
     return out
