@@ -132,7 +132,9 @@ class Perspective(wiring.Component):
         m.d.comb += qn2.eq((qc1 << lz1)[:M])
         qr2 = pipe.reg(qn2[M - Wr:], name="qr2")
         # 3..8: 1/Qr ~= mant 2**-(Fr + shift)
-        mant8, shift8, _ = reciprocal_stages(m, pipe, qr2, p.recip, prefix="recip")
+        # (Qr has its top bit set, or is 0: the divider need not normalise it again)
+        mant8, shift8, _ = reciprocal_stages(m, pipe, qr2, p.recip, prefix="recip",
+                                             normalized=True)
         wait = 2 + RECIPROCAL_LATENCY - 3  # the operand waits from stage 3 to stage 8
         low9 = pipe.reg(shift8 == Wr - 1, name="low9")  # shift is Wr or Wr - 1
         zero9 = pipe.delay(zero1, 8, name="zero")
