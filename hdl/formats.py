@@ -22,7 +22,7 @@ from amaranth.hdl import Const, Mux, Signal, Value, signed, unsigned
 
 from model.formats import Fixed
 
-__all__ = ["round_shift", "saturate", "shape_of"]
+__all__ = ["round_shift", "round_shift_parts", "saturate", "shape_of"]
 
 
 def shape_of(fmt: Fixed):
@@ -38,13 +38,25 @@ def round_shift(v, k: int) -> Value:
         raise ValueError(f"round_shift needs a constant shift k >= 0, not {k!r}")
     if k == 0:
         return v
-    kept = v >> (k - 1)  # arithmetic for a signed v: the kept bits and the half bit
+    kept, carry = round_shift_parts(v, k)
+    return (kept + carry).shift_right(1)
+
+
+def round_shift_parts(v, k: int) -> tuple[Value, Value]:
+    """``(kept, carry)`` with ``round_shift(v, k) == (kept + carry) >> 1``, for a constant
+    ``k >= 1``: the two halves of the rounding, for a pipeline that registers between
+    them (the carry's OR and the sum's carry chain in different clocks)."""
+    v = Value.cast(v)
+    if not isinstance(k, int) or k < 1:
+        raise ValueError(f"round_shift_parts needs a constant shift k >= 1, not {k!r}")
+    # the kept bits and the half bit (arithmetic for a signed v)
+    kept = v.shift_right(k - 1)
     if not v.shape().signed:
-        return (kept + 1) >> 1
+        return kept, Const(1, 1)
     below = v[:k - 1].any() if k > 1 else Const(0, 1)
     # v + 2**(k-1) - s = (kept + 1) 2**(k-1) + (low - s): the low part borrows only
     # when s = 1 and low = 0
-    return (kept + (~v[-1] | below)) >> 1
+    return kept, ~v[-1] | below
 
 
 def saturate(m, v, fmt: Fixed, name: str):

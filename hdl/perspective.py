@@ -7,10 +7,10 @@ from amaranth.hdl import Cat, Const, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
-from hdl.formats import round_shift, saturate, shape_of
-from hdl.pipeline import StallPipeline, dsp_mul
+from hdl.formats import round_shift, round_shift_parts, saturate, shape_of
+from hdl.pipeline import StallPipeline
 from hdl.reciprocal import RECIPROCAL_LATENCY, leading_zeros, reciprocal_stages
-from model.formats import PLANE_FRAG_BITS
+from model.formats import PLANE_FRAG_BITS, Fixed
 from model.perspective import AQ_BITS, ATTR_PLANES, OUTPUT_FIELDS, PerspectiveParams
 from model.rasterizer import PLANE_ATTRIBUTE, PLANE_FORMAT
 from model.scene import ATTRIBUTES
@@ -20,8 +20,11 @@ __all__ = ["PERSPECTIVE_LATENCY", "Perspective"]
 #: Fields passed through unchanged.
 PASS_FIELDS = ("x", "y", "a00", "a10", "a20", "a01", "a11", "a21", "material")
 
+#: The 18-bit (A q) operand, saturated (only AQn ~ +2**M rounds up to +2**17).
+AQ_FORMAT = Fixed(AQ_BITS, 0, True)
+
 #: Clocks from a rasterizer fragment to its WC fragment.
-PERSPECTIVE_LATENCY = 10
+PERSPECTIVE_LATENCY = 13
 
 
 def _delay_group(pipe, values: dict, cycles: int, name: str) -> dict:
@@ -82,15 +85,19 @@ class Perspective(wiring.Component):
         3  homogeneous: aqn = round_shift(AQn, 14) saturated to 18 signed; linear: the
            result, round_shift(plane, 30 - (w - s)) saturated     | 3-8: reciprocal of
            (both wait to stage 8, 25 signed at most)             | Qr: mant UQ1.17,
-        9  aqn * mant: 18 signed x 18 unsigned -> 36 signed      | shift; 17 DSPs
-       10  round_shift by 34 - (w - s) (one less if shift = 23), saturate; or the
-           linear result; OR of all flags
+     9, 10 aqn * mant: 18 signed x 18 unsigned -> 36 signed, a    | shift
+           MULT18X18D with its input and output registers (``pipe.mul``); the flags
+           of stages 1-3 ORed
+    11, 12 round_shift by 34 - (w - s) (one less if shift = 23): the kept bits and
+           the rounding carry, then their sum (``round_shift_parts``)
+       13  saturate; or the linear result; OR of all flags
 
-    Latency 10 clocks; throughput one fragment per clock when ``o`` is not stalled.
+    Latency 13 clocks; throughput one fragment per clock when ``o`` is not stalled.
     Resources at the defaults: 17 18x18 multipliers plus the divider's 14x14, the
     divider's 512 x 36-bit ROM (19,456 bits), one 31-bit leading-zero counter, 18
-    barrel shifters (q and the 17 planes, 32 bits by 0..31), 5,947 flip-flops (Yosys
-    ``stat`` after ``proc; opt``).
+    barrel shifters (q and the 17 planes, 32 bits by 0..31), 8,037 flip-flops (Yosys
+    ``stat`` after ``proc; opt``, the products' registers counted as in the
+    behavioural twins). Timing: see README "Synthesis and timing" (``stage_perspective``).
     """
 
     latency = PERSPECTIVE_LATENCY
@@ -118,12 +125,13 @@ class Perspective(wiring.Component):
         m = Module()
         p = self.params
         M, F, Wr = p.mag_bits, p.frag_bits, p.recip_width
-        pipe = StallPipeline(m, self.i, self.o, self.latency)
+        pipe = StallPipeline(m, self.i, self.o, self.latency, platform=platform)
         ip = self.i.payload
 
         # 0: q's magnitude (q <= 0 is "no reciprocal") and its leading zeros
         qc0 = Signal(unsigned(M), name="qc0")
-        m.d.comb += qc0.eq(Mux(ip.q < 0, 0, ip.q[:M]))
+        qneg0, qpos0 = ip.q[-1], ip.q[:M]
+        m.d.comb += qc0.eq(Mux(qneg0, 0, qpos0))
         lz0 = leading_zeros(m, qc0, name="lz0")
         qc1, lz1 = pipe.reg(qc0, name="qc1"), pipe.reg(lz0, name="lz1")
         zero1 = pipe.reg(qc0 == 0, name="zero1")
@@ -136,8 +144,8 @@ class Perspective(wiring.Component):
         mant8, shift8, _ = reciprocal_stages(m, pipe, qr2, p.recip, prefix="recip",
                                              normalized=True)
         wait = 2 + RECIPROCAL_LATENCY - 3  # the operand waits from stage 3 to stage 8
-        low9 = pipe.reg(shift8 == Wr - 1, name="low9")  # shift is Wr or Wr - 1
-        zero9 = pipe.delay(zero1, 8, name="zero")
+        low10 = pipe.delay(shift8 == Wr - 1, 2, name="low")  # shift is Wr or Wr - 1
+        zero12 = pipe.delay(zero1, 11, name="zero")
 
         # 2: of AQn = plane << lz, stage 3 rounds away the low `drop` bits: its result
         # depends on the bits below the half bit only through "are they all zero" (the
@@ -156,7 +164,11 @@ class Perspective(wiring.Component):
             aq = ip[pl]
             # 1: homogeneous: clamp to [-Qc, Qc] (|V_norm| <= 1; -Qc is M+1 bits
             # signed); linear: the plane as it is. One register chain serves both modes.
-            hi, lo = aq > qc0, aq < -qc0
+            # Each bound is the sign of one sum, not a compare behind a negation (two
+            # carry chains in series), and compares with q itself, not behind q's sign
+            # mux: qc0 = 0 when q < 0.
+            hi = Mux(qneg0, aq > 0, (qpos0 - aq)[-1])
+            lo = Mux(qneg0, aq[-1], (aq + qpos0)[-1])
             v0 = Signal(signed(F), name=f"{pl}_v0")
             m.d.comb += v0.eq(Mux(hom[pl] & hi, qc0, Mux(hom[pl] & lo, -qc0, aq)))
             v1 = pipe.reg(v0, name=f"{pl}_v1")
@@ -175,11 +187,11 @@ class Perspective(wiring.Component):
             # linear: the result, rounded once and saturated to the format
             # (round_shift(v2, drop) for a homogeneous v2, whose bits below the half bit
             # are the sticky bit 0 and zeros: r3 is only used in that mode)
-            r3 = ((v2 >> (drop - 1)) + (~v2[-1] | v2[0])) >> 1
-            top = (1 << (AQ_BITS - 1)) - 1
+            r3 = (v2.shift_right(drop - 1) + (~v2[-1] | v2[0])).shift_right(1)
+            aqn3, _ = saturate(m, r3, AQ_FORMAT, f"{pl}_aqn2")
             lin_v, lin_over = saturate(m, round_shift(v2, p.linear_shift(pl)), fmt,
                                        f"{pl}_lin2")
-            v3[pl] = pipe.reg(Mux(hom[pl], Mux(r3 > top, top, r3), lin_v), name=f"{pl}_v3",
+            v3[pl] = pipe.reg(Mux(hom[pl], aqn3, lin_v), name=f"{pl}_v3",
                               shape=signed(max(AQ_BITS, fmt.width + 1)))
             flag3[pl] = pipe.reg(Mux(hom[pl], pre2, lin_over), name=f"{pl}_flag3")
         # 3 -> 8 (values) and 3 -> 9 (flags) while the divider works: each group waits
@@ -187,25 +199,34 @@ class Perspective(wiring.Component):
         v8 = _delay_group(pipe, v3, wait, "v")
         flag9 = _delay_group(pipe, flag3, wait + 1, "flag")
 
-        # stages 9-10, per plane
-        flags = []
+        # the earlier flags, ORed while the product is formed (stage 10), wait to 12
+        early12 = pipe.delay(pipe.reg(reduce(operator.or_, flag9.values()), name="early10"),
+                             2, name="early")
+
+        # stages 9-12, per plane
+        overs = []
         results = {}
         for pl in ATTR_PLANES:
             fmt = PLANE_FORMAT[pl]
-            # 9: (A q) * (1/q): 18 signed x 18 unsigned; the linear result waits
-            prod9 = pipe.reg(dsp_mul(v8[pl][:AQ_BITS].as_signed(), mant8),
-                             name=f"{pl}_prod9")
-            lin9 = pipe.reg(v8[pl][:fmt.width], name=f"{pl}_lin9")
-            # 10: round to the format (shift k, or k - 1 when the divider's shift is
-            # Wr - 1), saturate; q <= 0 gives 0
+            # 9, 10: (A q) * (1/q), 18 signed x 18 unsigned, in a DSP block with its
+            # input and output registers; the linear result waits
+            prod10 = pipe.mul(v8[pl][:AQ_BITS].as_signed(), mant8, name=f"{pl}_prod10")
+            lin12 = pipe.delay(v8[pl][:fmt.width], 4, name=f"{pl}_lin")
+            # 11, 12: round to the format (shift k, or k - 1 when the divider's shift is
+            # Wr - 1; one rounding: 2 prod / 2**k is prod / 2**(k-1), ties included):
+            # the kept bits and the carry (an OR of the low bits) by the DSP's output,
+            # their sum in the next clock
             k = p.product_shift(pl)
-            # (one rounding: 2 prod / 2**k is prod / 2**(k-1), ties included)
-            rounded = round_shift(Mux(low9, prod9 << 1, prod9), k)
-            hom_v, hom_over = saturate(m, Mux(zero9, 0, rounded), fmt, f"{pl}_hom9")
-            results[pl] = pipe.reg(Mux(hom[pl], hom_v, lin9), name=f"{pl}_out10",
+            kept, carry = round_shift_parts(Mux(low10, prod10 << 1, prod10), k)
+            kept11 = pipe.reg(kept, name=f"{pl}_kept11")
+            carry11 = pipe.reg(carry, name=f"{pl}_carry11")
+            rounded12 = pipe.reg((kept11 + carry11).shift_right(1), name=f"{pl}_rounded12")
+            # 13: saturate; q <= 0 gives 0
+            hom_v, hom_over = saturate(m, Mux(zero12, 0, rounded12), fmt, f"{pl}_hom12")
+            results[pl] = pipe.reg(Mux(hom[pl], hom_v, lin12), name=f"{pl}_out13",
                                    shape=shape_of(fmt))
-            flags.append(flag9[pl] | (hom[pl] & (hom_over | zero9)))
-        clamped10 = pipe.reg(reduce(operator.or_, flags), name="clamped10")
+            overs.append(hom[pl] & (hom_over | zero12))
+        clamped13 = pipe.reg(reduce(operator.or_, overs, early12), name="clamped13")
 
         op = self.o.payload
         for pl in ATTR_PLANES:
@@ -213,5 +234,5 @@ class Perspective(wiring.Component):
         passed = _delay_group(pipe, {k: ip[k] for k in PASS_FIELDS}, self.latency, "side")
         for k in PASS_FIELDS:
             m.d.comb += op[k].eq(passed[k])
-        m.d.comb += op.persp_clamped.eq(clamped10)
+        m.d.comb += op.persp_clamped.eq(clamped13)
         return m

@@ -128,3 +128,27 @@ def test_hdl_saturate_matches_the_model_exhaustively(signed_, fmt):
         want, over = saturate(codes, fmt)
         np.testing.assert_array_equal(got[:, 0], want, err_msg=f"{shape} -> {fmt}")
         np.testing.assert_array_equal(got[:, 1], over, err_msg=f"{shape} -> {fmt}")
+
+
+@pytest.mark.parametrize("shape_signed", [True, False])
+def test_hdl_round_shift_parts_sum_to_the_rounding(shape_signed):
+    """(kept + carry) >> 1, the two halves a pipeline registers apart, is round_shift."""
+    from amaranth.hdl import Signal, signed, unsigned
+
+    from hdl.formats import round_shift_parts
+
+    shape = signed(8) if shape_signed else unsigned(8)
+    shifts = range(1, 10)
+
+    def build(m, x):
+        out = []
+        for k in shifts:
+            kept, carry = round_shift_parts(x, k)
+            out.append((kept + carry).shift_right(1))
+        return out
+
+    codes, got = _comb_outputs(shape, build)
+    for j, k in enumerate(shifts):
+        np.testing.assert_array_equal(got[:, j], round_shift(codes, k), err_msg=f"k={k}")
+    with pytest.raises(ValueError, match="k >= 1"):
+        round_shift_parts(Signal(4), 0)
