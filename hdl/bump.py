@@ -4,12 +4,12 @@ from amaranth.hdl import Cat, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
-from hdl.pipeline import StallPipeline, dsp_mul
+from hdl.formats import round_shift_parts, saturate
+from hdl.pipeline import StallPipeline
 from hdl.texture_sampler import (
     FILTER_STAGES,
     bilinear_fetch,
     map_read_port,
-    round_half_away,
     state_layout,
     wrap_coordinate,
 )
@@ -17,9 +17,10 @@ from model.bump import MATRIX_FIELDS, NORMAL_FIELDS, BumpParams
 
 __all__ = ["BUMP_LATENCY", "BumpEngine"]
 
-#: Clocks from the fragment to N': 1 coordinate, 5 read and filter (D registered),
-#: 1 matrix products, 1 sums, 1 rounding and saturation.
-BUMP_LATENCY = 1 + FILTER_STAGES + 3
+#: Clocks from the fragment to N': 1 coordinate, FILTER_STAGES read and filter (D
+#: registered), 2 matrix products (a MULT18X18D's registers), 1 sum of the products,
+#: 1 N added, 1 rounding, 1 saturation.
+BUMP_LATENCY = 1 + FILTER_STAGES + 6
 
 
 class BumpEngine(wiring.Component):
@@ -61,14 +62,16 @@ class BumpEngine(wiring.Component):
         (int8 each; ``model.bump.bump_banks``). ``en`` is the pipeline enable, so the
         read data holds while the unit is stalled.
 
-    Latency 9 clocks (1 coordinate; 2 bank read; 3 x products; 4 x sums; 5 y products;
-    6 y sums D; 7 a x D; 8 sums; 9 rounding, saturation, N for no bump map);
-    throughput one fragment per clock when ``o`` is not stalled.
+    Latency 18 clocks (1 coordinate; 2 bank read; 3 x differences; 4-6 x products; 7 x
+    sums; 8 y difference; 9-11 y products; 12 y sums D; 13-14 a x D; 15 the two
+    products' sum; 16 N added; 17 rounding; 18 saturation, N for no bump map: at most
+    one carry chain between two registers); throughput one fragment per clock when ``o`` is
+    not stalled.
     Resources: twelve multipliers: filter 4 of 9 x Wb and 2 of (9 + Wb) x Wb (signed x
-    unsigned: 9x5 and 14x5 at the defaults, in the fabric: ``hdl.pipeline.product``;
-    six MULT18X18D in all), matrix 6 of (M + 2) x (8 + 2 Wb) signed
-    (16x18); three (M + 11 + 2 Wb)-bit sums of three terms (35 bits: the two products,
-    then N above the G - F low bits) and their rounding;
+    unsigned: 9x5 and 14x5 at the defaults, in the fabric as adder trees,
+    ``StallPipeline.product``), matrix 6 of (M + 2) x (8 + 2 Wb) signed (16x18, six
+    MULT18X18D with their own registers); three (M + 11 + 2 Wb)-bit sums of three terms
+    (35 bits: the two products, then N above the G - F low bits) and their rounding;
     no ROM; the map is 4 banks of W H / 4 words x 16 bits outside the unit
     (1,048,576 bits at 256 x 256).
     """
@@ -102,7 +105,7 @@ class BumpEngine(wiring.Component):
         m = Module()
         p = self.params
         W = p.weight_bits
-        pipe = StallPipeline(m, self.i, self.o, self.latency)
+        pipe = StallPipeline(m, self.i, self.o, self.latency, platform=platform)
         pay = self.i.payload
         mat = self.state[pay.material]
 
@@ -114,47 +117,59 @@ class BumpEngine(wiring.Component):
         i1, j1 = pipe.reg(iu, name="i1"), pipe.reg(jv, name="j1")
         fx1, fy1 = pipe.reg(fu, name="fx1"), pipe.reg(fv, name="fy1")
 
-        # 2-6: read and filter du (bits 0-7) and dv (8-15), signed: D_c exact at
+        # 2-12: read and filter du (bits 0-7) and dv (8-15), signed: D_c exact at
         # 7 + 2 Wb fraction bits, |D_c| <= 2**(7 + 2 Wb): 8 + 2 Wb bits signed
         sums = bilinear_fetch(m, pipe, self.banks, i1, j1, fx1, fy1, nx=p.nx, ny=p.ny,
                               weight_bits=W, channels=[(0, True), (8, True)], prefix="filt")
-        d6 = [pipe.reg(s, name=f"d{c}_6", shape=signed(p.perturbation_bits))
-              for c, s in enumerate(sums)]
-        stage6 = 1 + FILTER_STAGES
-        a6 = {k: pipe.delay(getattr(pay, k), stage6, name=k) for k in MATRIX_FIELDS}
+        stage_d = 1 + FILTER_STAGES
+        d = [pipe.reg(s, name=f"d{c}_{stage_d}", shape=signed(p.perturbation_bits))
+             for c, s in enumerate(sums)]
+        a = {k: pipe.delay(getattr(pay, k), stage_d, name=k) for k in MATRIX_FIELDS}
 
-        # 7: a_rc x D_c, (M + 2) x (8 + 2 Wb) signed (16x18), exact in M + 10 + 2 Wb bits
-        prod7 = {k: pipe.reg(dsp_mul(a6[k], d6[int(k[2])]), name=f"p{k[1:]}_7",
-                             shape=signed(p.product_bits)) for k in MATRIX_FIELDS}
-        n7 = [pipe.delay(getattr(pay, k), stage6 + 1, name=k) for k in NORMAL_FIELDS]
-        enable7 = pipe.delay(mat.enable, stage6 + 1, name="enable")
+        # 13-14: a_rc x D_c, (M + 2) x (8 + 2 Wb) signed (16x18), exact in M + 10 + 2 Wb
+        # bits, in the MULT18X18D's registers
+        prod = {k: pipe.mul(a[k], d[int(k[2])], name=f"p{k[1:]}", shape=signed(p.product_bits))
+                for k in MATRIX_FIELDS}
+        stage_p = stage_d + 2
+        n_p = [pipe.delay(getattr(pay, k), stage_p, name=k) for k in NORMAL_FIELDS]
+        enable_p = pipe.delay(mat.enable, stage_p, name="enable")
 
-        # 8: S_r = N_r 2**(G - F) + a_r0 D_0 + a_r1 D_1, exact, |S_r| <= 6: G + 4 bits.
-        # N_r is added above the G - F bits it does not reach: two carry chains, the second
-        # short (a three-operand sum is an adder tree in LUTs)
-        sum8 = []
+        # 15-16: S_r = N_r 2**(G - F) + a_r0 D_0 + a_r1 D_1, exact, |S_r| <= 6: G + 4 bits.
+        # The products' sum, then N added above the G - F bits it does not reach: two
+        # carry chains (a three-operand sum is an adder tree in LUTs), one a clock
+        sums16, below16 = [], []
+        rb = p.round_bits
         for r in range(3):
-            pp = Signal(signed(p.product_bits + 1), name=f"pp{r}_7")
-            m.d.comb += pp.eq(prod7[f"a{r}0"] + prod7[f"a{r}1"])
-            sum8.append(pipe.reg(Cat(pp[:p.round_bits], (pp >> p.round_bits) + n7[r]),
-                                 name=f"sum{r}_8", shape=signed(p.sum_bits)))
-        n8 = [pipe.reg(n, name=f"{k}_8") for n, k in zip(n7, NORMAL_FIELDS, strict=True)]
-        enable8 = pipe.reg(enable7, name="enable8")
+            pp = pipe.reg(prod[f"a{r}0"] + prod[f"a{r}1"], name=f"pp{r}_15",
+                          shape=signed(p.product_bits + 1))
+            n15 = pipe.reg(n_p[r], name=f"{NORMAL_FIELDS[r]}_15")
+            sums16.append(pipe.reg(Cat(pp[:rb], (pp >> rb) + n15), name=f"sum{r}_16",
+                                   shape=signed(p.sum_bits)))
+            # the rounding's low bits are pp's: their OR a clock ahead (round_shift_parts)
+            below16.append(pipe.reg(pp[:rb - 1].any(), name=f"below{r}_16"))
+        n17 = [pipe.delay(n, 3, name=f"{k}_17") for n, k in zip(n_p, NORMAL_FIELDS,
+                                                                   strict=True)]
+        enable17 = pipe.delay(enable_p, 3, name="enable17")
 
-        # 9: the one rounding (G - F bits, ties away from zero) to F + 4 bits signed,
-        # saturation to S1.F, and N itself without a bump map
+        # 17: the one rounding (G - F bits, ties away from zero) to F + 4 bits signed: a
+        # carry chain over the kept bits (hdl.formats.round_shift_parts)
         fmt = p.vector_format
+        rnd17 = []
+        for r, name in enumerate(NORMAL_FIELDS):
+            kept, _ = round_shift_parts(sums16[r], rb)
+            carry = ~sums16[r][-1] | below16[r]
+            rnd17.append(pipe.reg((kept + carry).shift_right(1), name=f"{name}_round17",
+                                  shape=signed(fmt.width + 2)))
+
+        # 18: saturation to S1.F (hdl.formats: LUTs), and N itself without a bump map
         clamped = []
         for r, name in enumerate(NORMAL_FIELDS):
-            rnd = round_half_away(m, sum8[r], p.round_bits, signed(fmt.width + 2),
-                                  name=f"{name}_round")
-            high, low = rnd > fmt.max_code, rnd < fmt.min_code
-            sat = Mux(high, fmt.max_code, Mux(low, fmt.min_code, rnd))
-            out = pipe.reg(Mux(enable8, sat, n8[r]), name=f"{name}_9",
+            sat, over = saturate(m, rnd17[r], fmt, name=f"{name}_sat")
+            out = pipe.reg(Mux(enable17, sat, n17[r]), name=f"{name}_18",
                            shape=signed(fmt.width))
             m.d.comb += getattr(self.o.payload, name).eq(out)
-            clamped.append(high | low)
+            clamped.append(over)
         flag = Signal(name="clamped")
-        m.d.comb += flag.eq(enable8 & (clamped[0] | clamped[1] | clamped[2]))
-        m.d.comb += self.o.payload.bump_clamped.eq(pipe.reg(flag, name="bump_clamped9"))
+        m.d.comb += flag.eq(enable17 & (clamped[0] | clamped[1] | clamped[2]))
+        m.d.comb += self.o.payload.bump_clamped.eq(pipe.reg(flag, name="bump_clamped18"))
         return m

@@ -11,7 +11,6 @@ from hdl.texture_sampler import (
     FILTER_STAGES,
     bilinear_fetch,
     map_read_port,
-    round_half_away,
     state_layout,
 )
 from model.cube_sampler import BLACK, CubeSamplerParams
@@ -97,11 +96,13 @@ class CubeSampler(wiring.Component):
         Cat(i >> 1, j >> 1, f), depth 6 (S/2)**2; word r | g << 8 | b << 16
         (``model.cube_sampler.cube_banks``). ``en`` is the pipeline enable.
 
-    Latency 25 clocks: 1-14 the cube-face selector, 15-19 the arctan ROMs (s and t),
-    20 texel coordinate, 21 bank read, 22 x products, 23 x sums, 24 y products, 25 y sums,
-    rounding, black for zero or disabled. Throughput one direction per clock when ``o``
-    is not stalled. (The stage numbers in the code's signal names are those from before
-    the face selector and the arctan ROM were pipelined for ECP5: 9 and 4 stages.)
+    Latency 31 clocks: 1-14 the cube-face selector, 15-19 the arctan ROMs (s and t),
+    20 texel coordinate, 21 bank read, 22 x differences, 23-25 x products, 26 x sums,
+    27 y difference, 28-30 y products, 31 y sums, rounding, black for zero or disabled
+    (the filter: ``hdl.texture_sampler.bilinear_fetch``). Throughput one direction per
+    clock when ``o`` is not stalled. (The stage numbers in the code's signal names are
+    those from before the face selector, the arctan ROM and the filter were pipelined
+    for ECP5: 9, 4 and 5 stages.)
 
     The cube-face selector is instantiated whole (``hdl/cube_face.py`` has no
     ``*_stages`` function) and kept in lock step with this unit's pipeline: its
@@ -140,7 +141,7 @@ class CubeSampler(wiring.Component):
         m = Module()
         p = self.params
         W = p.weight_bits
-        pipe = StallPipeline(m, self.i, self.o, self.latency)
+        pipe = StallPipeline(m, self.i, self.o, self.latency, platform=platform)
         pay = self.i.payload
         mat = self.state[pay.material]
 
@@ -169,18 +170,21 @@ class CubeSampler(wiring.Component):
         fx14, fy14 = pipe.reg(fu, name="fx14"), pipe.reg(fv, name="fy14")
         face14 = pipe.reg(face13, name="face14")
 
-        # 21-24: read (faces stacked: the face is the top address bits) and filter;
-        # 25: round (S >= 0: half up is ties away from zero), black for zero/disabled
+        # 21-30: read (faces stacked: the face is the top address bits) and filter;
+        # 31: round (S >= 0: half up is ties away from zero; the filter adds the half),
+        # black for zero/disabled
         sums = bilinear_fetch(m, pipe, self.banks, i14, j14, fx14, fy14, nx=p.size_bits,
                               ny=p.size_bits, weight_bits=W, high=face14,
-                              channels=[(0, False), (8, False), (16, False)], prefix="filt")
+                              channels=[(0, False), (8, False), (16, False)], half_up=True,
+                              prefix="filt")
         stage18 = stage13 + FILTER_STAGES
         zero18 = pipe.delay(zero13, FILTER_STAGES, name="zero_f")
         enable18 = pipe.delay(mat.enable, stage18, name="enable")
         show = Signal(name="show")
         m.d.comb += show.eq(enable18 & ~zero18)
         for name, s in zip(p.output_fields, sums, strict=True):
-            r = round_half_away(m, s, 2 * W, unsigned(8), name=f"{name}_round")
+            r = Signal(unsigned(8), name=f"{name}_round")
+            m.d.comb += r.eq(s[2 * W:])
             out = pipe.reg(Mux(show, r, BLACK), name=f"{name}19", shape=unsigned(8))
             m.d.comb += getattr(self.o.payload, name).eq(out)
         return m

@@ -15,15 +15,20 @@ an operand of at most ``FABRIC_MUL_BITS`` bits, shift-and-add logic; ``pipe.mul`
 product with its operands and its result registered, which on ECP5 becomes one
 MULT18X18D holding both registers (``hdl/ecp5.py``) when the pipeline is built with the
 unit's ``platform``.
+``pipe.product`` is a product that takes a fixed number of clocks with at most one
+carry chain in each: ``pipe.mul`` (then delay registers) for a MULT18X18D, or the
+shift-and-add sum as a tree of two-operand adders with a register after each level.
 Tables: ``pipe.rom`` reads a ROM through a register (on ECP5 the DP16KD's own).
 """
 
 from amaranth.hdl import Cat, Mux, Signal, Value, ValueCastable
+from amaranth.utils import ceil_log2
 
 from hdl.ecp5 import registered_mul, registered_rom
 from model.formats import DSP_OPERAND_BITS, FABRIC_MUL_BITS
 
-__all__ = ["StallPipeline", "dsp_mul", "fabric_mul", "product", "uses_dsp_block"]
+__all__ = ["StallPipeline", "dsp_mul", "fabric_mul", "fabric_tree_levels", "product",
+           "product_stages", "uses_dsp_block"]
 
 
 class StallPipeline:
@@ -88,6 +93,67 @@ class StallPipeline:
         return registered_mul(self.m, a, b, en=self.en, name=name, platform=self.platform,
                               shape=shape)
 
+    def product(self, a, b, *, name: str, stages: int, shape=None) -> Signal:
+        """``a * b``, registered ``stages`` enabled clocks after ``a`` and ``b``, with at
+        most one carry chain between two registers.
+
+        Where :func:`product` would use a MULT18X18D, this is :meth:`mul` (two clocks,
+        the DSP's own registers) followed by ``stages - 2`` delay registers. Otherwise
+        the partial products ``a b_k 2**k`` (one per bit of the narrower operand; a
+        signed operand's top bit weighs ``-2**(n-1)``) are summed as a tree of
+        two-operand adders, a register after each level: ``fabric_tree_levels(n)``
+        clocks, then delay registers up to ``stages``. The same value as ``a * b``
+        either way; ``shape``: of the result (default the exact product shape; a
+        narrower one truncates as an assignment does).
+        """
+        a, b = Value.cast(a), Value.cast(b)
+        exact = (a * b).shape()
+        shape = exact if shape is None else shape
+        if uses_dsp_block(len(a), len(b)):
+            if stages < 2:
+                raise ValueError(f"{name}: a MULT18X18D product takes 2 clocks, not {stages}")
+            value = self.delay(self.mul(a, b, name=f"{name}_mul"), stages - 2,
+                               name=f"{name}_pad")
+            result = Signal(shape, name=name)
+            self.m.d.comb += result.eq(value)
+            return result
+        if len(a) < len(b):
+            a, b = b, a
+        n = len(b)
+        if n == 0:
+            raise ValueError(f"{name}: a product with a 0-bit operand")
+        levels = fabric_tree_levels(n)
+        if levels > stages:
+            raise ValueError(f"{name}: a fabric product of a {n}-bit operand takes "
+                             f"{levels} clocks, not {stages}")
+        # (value, is subtracted); the one subtracted term first, so that it pairs with a
+        # positive one at the first level and no level needs a negation of its own
+        terms = [(Mux(b[k], a, 0) << k, b.shape().signed and k == n - 1)
+                 for k in range(n)]
+        terms.sort(key=lambda t: not t[1])
+        level = 0
+        while level == 0 or len(terms) > 1:
+            merged = []
+            for j in range(0, len(terms), 2):
+                if j + 1 == len(terms):
+                    v, neg = terms[j]
+                    if neg:  # only a 1-bit signed operand: its one term, negated
+                        v, neg = -v, False
+                else:
+                    (x, x_neg), (y, y_neg) = terms[j], terms[j + 1]
+                    v, neg = (y - x if x_neg else x - y if y_neg else x + y), False
+                # a partial sum is a times a value in b's range: it fits the exact shape
+                merged.append((self.reg(v, name=f"{name}_t{level}_{j // 2}", shape=exact),
+                               neg))
+            terms = merged
+            level += 1
+        value = terms[0][0]
+        for k in range(stages - levels):
+            value = self.reg(value, name=f"{name}_pad{k + 1}")
+        result = Signal(shape, name=name)
+        self.m.d.comb += result.eq(value)
+        return result
+
     def rom(self, contents, addr, *, name: str, shape) -> Signal:
         """``contents[addr]`` two enabled clocks after ``addr``: a ``Memory`` read port
         (``en`` = the pipeline's) and a register of its data.
@@ -100,6 +166,19 @@ class StallPipeline:
         """
         return registered_rom(self.m, contents, addr, en=self.en, name=name, shape=shape,
                               platform=self.platform)
+
+
+def fabric_tree_levels(n: int) -> int:
+    """Clocks of :meth:`StallPipeline.product` in the fabric for a narrower operand of
+    ``n`` bits: the levels of a two-operand adder tree over ``n`` terms (at least 1)."""
+    return max(1, ceil_log2(n))
+
+
+def product_stages(a_bits: int, b_bits: int) -> int:
+    """The fewest clocks :meth:`StallPipeline.product` takes for operands this wide."""
+    if uses_dsp_block(a_bits, b_bits):
+        return 2
+    return fabric_tree_levels(min(a_bits, b_bits))
 
 
 def uses_dsp_block(a_bits: int, b_bits: int) -> bool:

@@ -11,11 +11,12 @@ from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from hdl.formats import round_shift
-from hdl.pipeline import StallPipeline, product
+from hdl.pipeline import StallPipeline
 from model.formats import TEXEL_CHANNEL
 from model.texture_sampler import MATERIALS, NO_TEXTURE, TextureSamplerParams
 
 __all__ = [
+    "FILTER_PRODUCT_STAGES",
     "FILTER_STAGES",
     "MATERIAL_STATE",
     "TEXTURE_SAMPLER_LATENCY",
@@ -27,9 +28,14 @@ __all__ = [
     "wrap_coordinate",
 ]
 
+#: Clocks of each of the filter's products (``StallPipeline.product``): a fabric adder
+#: tree over at most 7 weight bits (3 levels), or a MULT18X18D's two clocks and a delay.
+FILTER_PRODUCT_STAGES = 3
+
 #: Stages from the footprint (i0, j0, fx, fy) registers to the registered filtered value:
-#: 1 memory read, 1 x products, 1 x sums, 1 y product, 1 y sum (the caller's register).
-FILTER_STAGES = 5
+#: 1 memory read, 1 x differences, P x products, 1 x sums, 1 y difference, P y products,
+#: 1 y sum (the caller's register); at most one carry chain in each.
+FILTER_STAGES = 5 + 2 * FILTER_PRODUCT_STAGES
 
 #: Clocks from (u, v) to (tr, tg, tb): 1 coordinate, then the filter.
 TEXTURE_SAMPLER_LATENCY = 1 + FILTER_STAGES
@@ -97,7 +103,8 @@ def wrap_coordinate(m, code, *, frac: int, size_bits: int, weight_bits: int, bil
 
 
 def bilinear_fetch(m, pipe: StallPipeline, banks, i0, j0, fx, fy, *, nx: int, ny: int,
-                   weight_bits: int, channels, high=None, prefix: str):
+                   weight_bits: int, channels, high=None, half_up: bool = False,
+                   prefix: str):
     """Four-bank 2x2 footprint read and bilinear filter inside a unit's pipeline.
 
     Takes the registered footprint ``(i0, j0, fx, fy)`` of stage k (texel indices of
@@ -105,9 +112,10 @@ def bilinear_fetch(m, pipe: StallPipeline, banks, i0, j0, fx, fy, *, nx: int, ny
     ``banks[px + 2 py]`` (addresses ``Cat(col, row, high)``, ``en`` = ``pipe.en``, so the
     memories' data registers are stage k + 1 and hold while stalled). ``channels`` lists
     ``(lo, signed)`` of each 8-bit channel in the data word. Returns, per channel, the
-    exact sum S = sum t_ij wx_i wy_j at 2 Wb fraction bits as a combinational value of
-    stage k + FILTER_STAGES - 1 registers (the caller registers it, rounded or not, as
-    stage k + FILTER_STAGES).
+    exact sum S = sum t_ij wx_i wy_j at 2 Wb fraction bits, or with ``half_up``
+    S + 2**(2 Wb - 1) (so that its bits from 2 Wb up are S rounded half up, without an
+    adder of the caller's), as a combinational value of stage k + FILTER_STAGES - 1
+    registers (one adder; the caller registers it as stage k + FILTER_STAGES).
     """
     W = weight_bits
 
@@ -139,32 +147,40 @@ def bilinear_fetch(m, pipe: StallPipeline, banks, i0, j0, fx, fy, *, nx: int, ny
         quad_w.append(sig)
     t00_w, t10_w, t01_w, t11_w = quad_w
 
-    fy2 = reg(fy1, "fy2")
-    fy3 = reg(fy2, "fy3")
+    P = FILTER_PRODUCT_STAGES
+    fx2 = reg(fx1, "fx2")
+    fy_y = pipe.delay(fy1, 3 + P, name=f"{prefix}_fy")  # the y product's stage, k+4+P
     sums = []
     for c, (lo, is_signed) in enumerate(channels):
         def channel(word, lo=lo, is_signed=is_signed):
             v = word[lo:lo + TEXEL_CHANNEL.width]
             return v.as_signed() if is_signed else v
         t00, t10, t01, t11 = (channel(w) for w in (t00_w, t10_w, t01_w, t11_w))
-        # k+2: x products, (t1 - t0) 9 bits signed x fx Wb bits unsigned; |p| <=
-        # 255 (2**Wb - 1) fits 9 + Wb bits signed
-        p0 = reg(product(m, t10 - t00, fx1, name=f"{prefix}_c{c}_x0"), f"c{c}_p0", signed(9 + W))
-        p1 = reg(product(m, t11 - t01, fx1, name=f"{prefix}_c{c}_x1"), f"c{c}_p1", signed(9 + W))
-        b0 = reg(t00, f"c{c}_b0", signed(9))
-        b1 = reg(t01, f"c{c}_b1", signed(9))
-        # k+3: a_j = t0j 2**Wb + p_j, a convex combination of two texels: within the
+        # k+2: the x differences, 9 bits signed, and the row's first texels
+        dx0 = reg(t10 - t00, f"c{c}_dx0", signed(9))
+        dx1 = reg(t11 - t01, f"c{c}_dx1", signed(9))
+        b0 = pipe.delay(reg(t00, f"c{c}_b0", signed(9)), P, name=f"{prefix}_c{c}_b0")
+        b1 = pipe.delay(reg(t01, f"c{c}_b1", signed(9)), P, name=f"{prefix}_c{c}_b1")
+        # k+2+P: x products, 9 bits signed x fx Wb bits unsigned; |p| <= 255 (2**Wb - 1)
+        # fits 9 + Wb bits signed
+        p0 = pipe.product(dx0, fx2, name=f"{prefix}_c{c}_px0", stages=P, shape=signed(9 + W))
+        p1 = pipe.product(dx1, fx2, name=f"{prefix}_c{c}_px1", stages=P, shape=signed(9 + W))
+        # k+3+P: a_j = t0j 2**Wb + p_j, a convex combination of two texels: within the
         # texel range times 2**Wb, 8 + Wb bits (unsigned or signed), kept at 9 + Wb signed
         a0 = reg((b0 << W) + p0, f"c{c}_a0", signed(9 + W))
         a1 = reg((b1 << W) + p1, f"c{c}_a1", signed(9 + W))
-        # k+4: y product, (a1 - a0) (|.| <= 255 2**Wb: 9 + Wb bits signed) x fy (Wb bits)
-        diff = Signal(signed(9 + W), name=f"{prefix}_c{c}_dy")
-        m.d.comb += diff.eq(a1 - a0)
-        q = reg(product(m, diff, fy3, name=f"{prefix}_c{c}_y"), f"c{c}_q", signed(9 + 2 * W))
-        a0_4 = reg(a0, f"c{c}_a0_4", signed(9 + W))
+        # k+4+P: the y difference (|.| <= 255 2**Wb: 9 + Wb bits signed) and a0, with
+        # the rounding's half (2**(2 Wb - 1) in S is 2**(Wb - 1) in a0) when asked:
+        # a0 + 2**(Wb-1) <= 255.5 2**Wb still fits
+        dy = reg(a1 - a0, f"c{c}_dy", signed(9 + W))
+        a0y = reg(a0 + (1 << (W - 1)) if half_up else a0, f"c{c}_a0y", signed(9 + W))
+        # k+4+2P: y product, (9 + Wb) x Wb
+        q = pipe.product(dy, fy_y, name=f"{prefix}_c{c}_py", stages=P,
+                         shape=signed(9 + 2 * W))
+        a0q = pipe.delay(a0y, P, name=f"{prefix}_c{c}_a0q")
         # S = a0 2**Wb + q: the texel range times 2**(2 Wb), 9 + 2 Wb bits signed
         s = Signal(signed(9 + 2 * W), name=f"{prefix}_c{c}_sum")
-        m.d.comb += s.eq((a0_4 << W) + q)
+        m.d.comb += s.eq((a0q << W) + q)
         sums.append(s)
     return sums
 
@@ -207,13 +223,14 @@ class TextureSampler(wiring.Component):
         ``Memory.read_port()`` (synchronous, not transparent; the maps are read-only
         while the frame renders).
 
-    Latency 6 clocks (1 coordinate; 2 bank read; 3 x products; 4 x sums; 5 y products;
-    6 y sums, rounding and the no-texture value); throughput one fragment per clock when
-    ``o`` is not stalled.
+    Latency 12 clocks (1 coordinate; 2 bank read; 3 x differences; 4-6 x products; 7 x
+    sums; 8 y difference; 9-11 y products; 12 y sums, rounding and the no-texture value;
+    ``FILTER_STAGES``: at most one carry chain between two registers); throughput one
+    fragment per clock when ``o`` is not stalled.
     Resources: nine multipliers, per channel two 9 x Wb (signed x unsigned) and one
     (9 + Wb) x Wb (9x5 and 14x5 at the defaults: built in the fabric, as every product
-    with an operand of at most FABRIC_MUL_BITS = 7 bits is, ``hdl.pipeline.product``;
-    no MULT18X18D); no ROM; the map is 4 banks of
+    with an operand of at most FABRIC_MUL_BITS = 7 bits is, as adder trees of three
+    levels, ``StallPipeline.product``; no MULT18X18D); no ROM; the map is 4 banks of
     map_width * map_height / 4 words x 24 bits outside the unit (1,572,864 bits at
     256 x 256).
     """
@@ -242,7 +259,7 @@ class TextureSampler(wiring.Component):
         m = Module()
         p = self.params
         W = p.weight_bits
-        pipe = StallPipeline(m, self.i, self.o, self.latency)
+        pipe = StallPipeline(m, self.i, self.o, self.latency, platform=platform)
         pay = self.i.payload
         mat = self.state[pay.material]
 
@@ -255,14 +272,17 @@ class TextureSampler(wiring.Component):
         fx1, fy1 = pipe.reg(fu, name="fx1"), pipe.reg(fv, name="fy1")
         enable1 = pipe.reg(mat.enable, name="enable1")
 
-        # 2-5: bank read and filter; 6: round (S >= 0: half up is ties away from zero)
+        # 2-11: bank read and filter; 12: round (S >= 0: half up is ties away from zero;
+        # the filter adds the half)
         sums = bilinear_fetch(m, pipe, self.banks, i1, j1, fx1, fy1, nx=p.nx, ny=p.ny,
                               weight_bits=W, channels=[(0, False), (8, False), (16, False)],
-                              prefix="filt")
-        enable5 = pipe.delay(enable1, FILTER_STAGES - 1, name="enable")
+                              half_up=True, prefix="filt")
+        enable11 = pipe.delay(enable1, FILTER_STAGES - 1, name="enable")
         for name, s in zip(("tr", "tg", "tb"), sums, strict=True):
             # a convex combination of 8-bit texels: the rounded value is in [0, 255]
-            r = round_half_away(m, s, 2 * W, unsigned(8), name=f"{name}_round")
-            out = pipe.reg(Mux(enable5, r, NO_TEXTURE), name=f"{name}6", shape=unsigned(8))
+            r = Signal(unsigned(8), name=f"{name}_round")
+            m.d.comb += r.eq(s[2 * W:])
+            out = pipe.reg(Mux(enable11, r, NO_TEXTURE), name=f"{name}12",
+                           shape=unsigned(8))
             m.d.comb += getattr(self.o.payload, name).eq(out)
         return m

@@ -338,5 +338,8 @@ def test_rtl_cycle_exact_other_widths(frac):
 
 
 def test_latency_and_outputs():
-    assert Blend.latency == BLEND_LATENCY == 9
+    assert Blend.latency == Blend().latency == BLEND_LATENCY == 12
+    # a limb of 5 to 7 bits is an adder tree of three clocks, a MULT18X18D takes two
+    assert [Blend(color_frac=f).product_stages for f in (6, 8, 11, 14, 16)] == [
+        (3, 2, 3), (2, 2, 2), (2, 3, 2), (2, 2, 3), (2, 2, 2)]
     assert tuple(Blend().output_layout.members) == OUTPUT_FIELDS

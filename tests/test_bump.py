@@ -235,7 +235,7 @@ def test_rtl_cycle_exact_random_and_edges():
     """16x16 bump map (coordinate rounded to 5 weight bits), default widths: the edge
     set and 10,000 random fragments, every material mode, saturation, random stalls."""
     dut = BumpEngine(map_width=16, map_height=16)
-    assert dut.latency == BUMP_LATENCY == 9
+    assert dut.latency == BUMP_LATENCY == 18
     rng = np.random.default_rng(21)
     bm = random_bump_map(rng, 16, 16)
     inputs = concat(edge_inputs(dut.params), random_inputs(dut.params, rng, 10_000))

@@ -5,11 +5,18 @@ import itertools
 import numpy as np
 import pytest
 from amaranth.hdl import Module, Signal, signed, unsigned
-from amaranth.lib import stream, wiring
+from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 from amaranth.sim import Simulator
 
-from hdl.pipeline import StallPipeline, dsp_mul, fabric_mul, product, uses_dsp_block
+from hdl.pipeline import (
+    StallPipeline,
+    dsp_mul,
+    fabric_mul,
+    fabric_tree_levels,
+    product,
+    uses_dsp_block,
+)
 from model.formats import FABRIC_MUL_BITS
 from model.pipeline import StallPipelineModel
 
@@ -77,6 +84,75 @@ def test_product_builds_narrow_products_in_the_fabric():
     wide = product(m, Signal(signed(9)), Signal(FABRIC_MUL_BITS + 1), name="w")
     assert not uses_dsp_block(9, FABRIC_MUL_BITS) and uses_dsp_block(9, FABRIC_MUL_BITS + 1)
     assert repr(narrow) == "(sig n_pp6)" and repr(wide).startswith("(*")
+
+
+class _Product(wiring.Component):
+    """``pipe.product`` of the two payload fields, as a unit of latency ``stages``."""
+
+    def __init__(self, a_shape, b_shape, stages):
+        self.shapes, self.latency = (a_shape, b_shape), stages
+        super().__init__({
+            "i": In(stream.Signature(data.StructLayout({"a": a_shape, "b": b_shape}))),
+            "o": Out(stream.Signature(signed(a_shape.width + b_shape.width + 1)))})
+
+    def elaborate(self, platform):
+        m = Module()
+        pipe = StallPipeline(m, self.i, self.o, self.latency)
+        m.d.comb += self.o.payload.eq(pipe.product(self.i.payload.a, self.i.payload.b,
+                                                   name="p", stages=self.latency))
+        return m
+
+
+@pytest.mark.parametrize(("a_shape", "b_shape", "extra"), [
+    (signed(9), unsigned(5), 0), (signed(9), unsigned(5), 1), (unsigned(7), unsigned(7), 0),
+    (signed(6), signed(5), 0), (signed(6), signed(1), 0), (unsigned(4), signed(2), 1),
+    (signed(8), unsigned(8), 1)])
+def test_pipelined_product_exhaustive_with_stalls(a_shape, b_shape, extra):
+    """pipe.product: every operand pair, in order, under random input gaps and output
+    stalls: a * b after the stated clocks (a fabric tree of ceil(log2 n) levels, or a
+    MULT18X18D's two), with and without delay registers after it."""
+    n = min(a_shape.width, b_shape.width)
+    stages = (2 if uses_dsp_block(a_shape.width, b_shape.width) else fabric_tree_levels(n))
+    dut = _Product(a_shape, b_shape, stages + extra)
+
+    def codes(shape):
+        lo = -(1 << (shape.width - 1)) if shape.signed else 0
+        return range(lo, lo + (1 << shape.width))
+
+    pairs = list(itertools.product(codes(a_shape), codes(b_shape)))
+    rng = np.random.default_rng(5)
+    got = []
+
+    async def bench(ctx):
+        k = 0
+        while len(got) < len(pairs):
+            send = k < len(pairs) and rng.random() < 0.8
+            ctx.set(dut.i.valid, send)
+            if send:
+                ctx.set(dut.i.payload, {"a": pairs[k][0], "b": pairs[k][1]})
+            ctx.set(dut.o.ready, rng.random() < 0.7)
+            await ctx.delay(1e-7)
+            if ctx.get(dut.o.valid) and ctx.get(dut.o.ready):
+                got.append(ctx.get(dut.o.payload))
+            if send and ctx.get(dut.i.ready):
+                k += 1
+            await ctx.tick()
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-6)
+    sim.add_testbench(bench)
+    sim.run()
+    assert got == [a * b for a, b in pairs]
+
+
+def test_pipelined_product_refuses_too_few_clocks():
+    m = Module()
+    dut = _Product(signed(9), unsigned(5), 3)
+    pipe = StallPipeline(m, dut.i, dut.o, 3)
+    with pytest.raises(ValueError, match="5-bit operand takes 3 clocks, not 2"):
+        pipe.product(Signal(signed(9)), Signal(5), name="p", stages=2)
+    with pytest.raises(ValueError, match="MULT18X18D product takes 2 clocks, not 1"):
+        pipe.product(Signal(signed(9)), Signal(9), name="q", stages=1)
 
 
 def test_stall_pipeline_rejects_zero_latency():

@@ -286,7 +286,7 @@ def test_rtl_cycle_exact_random_and_edges():
     """16x16 map (8 weight bits, coordinate rounding active), default widths: every edge
     coordinate pair and 10,000 random fragments, every material mode, random stalls."""
     dut = TextureSampler(map_width=16, map_height=16)
-    assert dut.latency == TEXTURE_SAMPLER_LATENCY == 6
+    assert dut.latency == TEXTURE_SAMPLER_LATENCY == 12
     rng = np.random.default_rng(11)
     image = random_image(rng, 16, 16)
     inputs = concat(edge_inputs(dut.params), random_inputs(dut.params, rng, 10_000))
