@@ -26,6 +26,9 @@ AQ_FORMAT = Fixed(AQ_BITS, 0, True)
 #: Clocks from a rasterizer fragment to its WC fragment.
 PERSPECTIVE_LATENCY = 13
 
+#: The normalising shift's low lz bits, applied a clock after the others (stage 3).
+SPLIT_SHIFT_BITS = 2
+
 
 def _delay_group(pipe, values: dict, cycles: int, name: str) -> dict:
     """``pipe.delay`` of several values as one concatenated word per stage."""
@@ -80,14 +83,14 @@ class Perspective(wiring.Component):
 
         0  Qc = max(q, 0) (31 unsigned), lz = leading zeros (0..31), comb.
         1  homogeneous planes clamped to [-Qc, Qc] (32 signed)
-        2  Qn = Qc << lz; Qr = Qn[7:31] (24 unsigned); AQn = plane << lz (32 signed,
-           no overflow: |AQn| <= Qn < 2**31)
-        3  homogeneous: aqn = round_shift(AQn, 14) saturated to 18 signed; linear: the
+        2  Qn = Qc << lz; Qr = Qn[7:31] (24 unsigned); plane << (lz & ~3)
+        3  AQn = plane << lz (32 signed, no overflow: |AQn| <= Qn < 2**31)
+      4, 5 homogeneous: aqn = round_shift(AQn, 14) saturated to 18 signed; linear: the
            result, round_shift(plane, 30 - (w - s)) saturated     | 3-8: reciprocal of
            (both wait to stage 8, 25 signed at most)             | Qr: mant UQ1.17,
      9, 10 aqn * mant: 18 signed x 18 unsigned -> 36 signed, a    | shift
            MULT18X18D with its input and output registers (``pipe.mul``); the flags
-           of stages 1-3 ORed
+           of stages 1-5 ORed
     11, 12 round_shift by 34 - (w - s) (one less if shift = 23): the kept bits and
            the rounding carry, then their sum (``round_shift_parts``)
        13  saturate; or the linear result; OR of all flags
@@ -143,22 +146,23 @@ class Perspective(wiring.Component):
         # (Qr has its top bit set, or is 0: the divider need not normalise it again)
         mant8, shift8, _ = reciprocal_stages(m, pipe, qr2, p.recip, prefix="recip",
                                              normalized=True)
-        wait = 2 + RECIPROCAL_LATENCY - 3  # the operand waits from stage 3 to stage 8
+        wait = 2 + RECIPROCAL_LATENCY - 5  # the operand waits from stage 5 to stage 8
         low10 = pipe.delay(shift8 == Wr - 1, 2, name="low")  # shift is Wr or Wr - 1
         zero12 = pipe.delay(zero1, 11, name="zero")
 
-        # 2: of AQn = plane << lz, stage 3 rounds away the low `drop` bits: its result
+        # 2: of AQn = plane << lz, stage 4 rounds away the low `drop` bits: its result
         # depends on the bits below the half bit only through "are they all zero" (the
         # tie of a negative AQn). So only AQn's bits from the half bit up are shifted,
         # and those below it are one sticky bit: the OR of the plane's bits
-        # [0, drop - 1 - lz), under a mask shared by every plane.
+        # [0, drop - 1 - lz), under a mask shared by every plane (the OR at stage 3).
         drop = M - (AQ_BITS - 1)
         low_mask1 = Signal(drop - 1, name="low_mask1")
         m.d.comb += low_mask1.eq(((1 << (drop - 1)) - 1) >> lz1)
+        low_mask2 = pipe.reg(low_mask1, name="low_mask2")
 
         # stages 1-3, per plane
         hom = {pl: self.state[PLANE_ATTRIBUTE[pl]] for pl in ATTR_PLANES}
-        v3, flag3 = {}, {}
+        v5, flag5 = {}, {}
         for pl in ATTR_PLANES:
             fmt = PLANE_FORMAT[pl]
             aq = ip[pl]
@@ -173,31 +177,46 @@ class Perspective(wiring.Component):
             m.d.comb += v0.eq(Mux(hom[pl] & hi, qc0, Mux(hom[pl] & lo, -qc0, aq)))
             v1 = pipe.reg(v0, name=f"{pl}_v1")
             pre1 = pipe.reg(hom[pl] & (hi | lo), name=f"{pl}_pre1")
-            # 2: homogeneous: the same shift as q; |AQn| <= Qn < 2**M fits F bits signed.
-            # Its bits [drop - 1, F) by a shifter of the largest step first (each step
-            # then needs fewer of its input bits), those below as the sticky bit
+            # 2, 3: homogeneous: the same shift as q; |AQn| <= Qn < 2**M fits F bits
+            # signed. Its bits [drop - 1, F) by a shifter of the largest step first (each
+            # step then needs fewer of its input bits), over two clocks (one clock of
+            # five mux levels behind one lz register's fanout to 17 shifters was the
+            # stage's limit). The bits below as the sticky bit.
+            # Each plane has its own copy of lz, 0 for a linear plane (which then passes
+            # unshifted to stage 3): no one register drives all 17 shifters.
+            lz_pl1 = pipe.reg(Mux(hom[pl], lz0, 0), name=f"{pl}_lz1")
             shifted = v1
-            for b in reversed(range(len(lz1))):
-                shifted = Mux(lz1[b], shifted << (1 << b), shifted)[:F]
-            sticky = (v1[:drop - 1] & low_mask1).any()
-            aqn = Cat(sticky, Const(0, drop - 2), shifted[drop - 1:F]).as_signed()
-            v2 = pipe.reg(Mux(hom[pl], aqn, v1), name=f"{pl}_v2", shape=signed(F))
+            for b in reversed(range(SPLIT_SHIFT_BITS, len(lz_pl1))):
+                shifted = Mux(lz_pl1[b], shifted << (1 << b), shifted)[:F]
+            v2 = pipe.reg(shifted, name=f"{pl}_v2", shape=signed(F))
+            low2 = pipe.reg(v1[:drop - 1], name=f"{pl}_low2")  # the sticky bit's, at 3
             pre2 = pipe.reg(pre1, name=f"{pl}_pre2")
-            # 3: homogeneous: the 18-bit operand (only AQn ~ +2**M rounds up to +2**17);
-            # linear: the result, rounded once and saturated to the format
-            # (round_shift(v2, drop) for a homogeneous v2, whose bits below the half bit
-            # are the sticky bit 0 and zeros: r3 is only used in that mode)
-            r3 = (v2.shift_right(drop - 1) + (~v2[-1] | v2[0])).shift_right(1)
-            aqn3, _ = saturate(m, r3, AQ_FORMAT, f"{pl}_aqn2")
-            lin_v, lin_over = saturate(m, round_shift(v2, p.linear_shift(pl)), fmt,
-                                       f"{pl}_lin2")
-            v3[pl] = pipe.reg(Mux(hom[pl], aqn3, lin_v), name=f"{pl}_v3",
+            lz_pl2 = pipe.reg(lz_pl1[:SPLIT_SHIFT_BITS], name=f"{pl}_lz2")
+            shifted = v2
+            for b in reversed(range(SPLIT_SHIFT_BITS)):
+                shifted = Mux(lz_pl2[b], shifted << (1 << b), shifted)[:F]
+            sticky = (low2 & low_mask2).any()
+            aqn = Cat(sticky, Const(0, drop - 2), shifted[drop - 1:F]).as_signed()
+            v3 = pipe.reg(Mux(hom[pl], aqn, v2), name=f"{pl}_v3", shape=signed(F))
+            pre3 = pipe.reg(pre2, name=f"{pl}_pre3")
+            # 4, 5: homogeneous: the 18-bit operand (only AQn ~ +2**M rounds up to
+            # +2**17); linear: the result, rounded once and saturated to the format: the
+            # rounding's carry chain at 4, the saturation (LUTs) at 5
+            # (round_shift(v3, drop) for a homogeneous v3, whose bits below the half bit
+            # are the sticky bit 0 and zeros: hom_r is only used in that mode)
+            hom_r = (v3.shift_right(drop - 1) + (~v3[-1] | v3[0])).shift_right(1)
+            r4 = pipe.reg(Mux(hom[pl], hom_r, round_shift(v3, p.linear_shift(pl))),
+                          name=f"{pl}_r4", shape=signed(F))
+            pre4 = pipe.reg(pre3, name=f"{pl}_pre4")
+            aqn5, _ = saturate(m, r4, AQ_FORMAT, f"{pl}_aqn4")
+            lin_v, lin_over = saturate(m, r4, fmt, f"{pl}_lin4")
+            v5[pl] = pipe.reg(Mux(hom[pl], aqn5, lin_v), name=f"{pl}_v5",
                               shape=signed(max(AQ_BITS, fmt.width + 1)))
-            flag3[pl] = pipe.reg(Mux(hom[pl], pre2, lin_over), name=f"{pl}_flag3")
-        # 3 -> 8 (values) and 3 -> 9 (flags) while the divider works: each group waits
+            flag5[pl] = pipe.reg(Mux(hom[pl], pre4, lin_over), name=f"{pl}_flag5")
+        # 5 -> 8 (values) and 5 -> 9 (flags) while the divider works: each group waits
         # as one word per stage (the same registers as one chain per plane)
-        v8 = _delay_group(pipe, v3, wait, "v")
-        flag9 = _delay_group(pipe, flag3, wait + 1, "flag")
+        v8 = _delay_group(pipe, v5, wait, "v")
+        flag9 = _delay_group(pipe, flag5, wait + 1, "flag")
 
         # the earlier flags, ORed while the product is formed (stage 10), wait to 12
         early12 = pipe.delay(pipe.reg(reduce(operator.or_, flag9.values()), name="early10"),
