@@ -7,7 +7,7 @@ from amaranth.lib.wiring import In, Out
 from hdl.formats import round_shift, saturate
 from hdl.normalize import NORMALIZE_LATENCY, normalize_stages
 from hdl.phong import PHONG_LATENCY, phong_stages
-from hdl.pipeline import StallPipeline, dsp_mul
+from hdl.pipeline import StallPipeline
 from hdl.reciprocal import RECIPROCAL_LATENCY, leading_zeros, reciprocal_stages
 from model.formats import COLOR, VECTOR, Fixed
 from model.lighting import (
@@ -33,7 +33,7 @@ __all__ = ["LIGHTING_LATENCY", "LIGHT_LAYOUT", "MATERIAL_LAYOUT", "Lighting", "r
 
 #: Register stages of the lighting pipeline (a pixel's result leaves LIGHTING_LATENCY +
 #: K - 1 enabled clocks after it was accepted, K = its rounds).
-LIGHTING_LATENCY = 40
+LIGHTING_LATENCY = 51
 
 
 def record_layout(fields: dict) -> data.StructLayout:
@@ -135,32 +135,34 @@ class Lighting(wiring.Component):
     clocks, issuing one round per clock, with ``i.ready`` low for the first K - 1. The
     rounds' contributions are summed over the channels and accumulated over the rounds;
     only the last round leaves as an output. Throughput one pixel per K clocks (K = 1:
-    one per clock) when ``o`` is not stalled; latency LIGHTING_LATENCY + K - 1 = 39 + K
+    one per clock) when ``o`` is not stalled; latency LIGHTING_LATENCY + K - 1 = 50 + K
     enabled clocks. K at C = 2: 8 local lights 4 clocks, 4 spot lights 4, 1 or 2 local
     lights 1; reflectance mode always 1.
 
-    Pipeline (stage: what; DSPs at the defaults)::
+    Pipeline (stage: what; DSPs at the defaults; every product ``pipe.mul``, on ECP5 a
+    MULT18X18D with its input and output registers; at most one carry chain between two
+    registers)::
 
         1       issue: pixel register, round counter, slot (light, phase) per channel
-        1-13    N^ = N'/|N'|, R^ = R/|R| (normalisers, S1.16)            7 + 7
+        1-14    N^ = N'/|N'|, R^ = R/|R| (normalisers, S1.16)            7 + 7
         2       L = Lpos - P (local) or Lpos (directional), 19 bits
-        2-14    L^, |L|, |L|^2 per channel (normaliser with length)      8 / channel
-        15-17   L^.N^, L^.R^ (phase 1) or L^.S (phase 0)                 6 / channel
-        15-18   k1|L|, k2|L|^2 (shift, saturate), q = k0 + T1 + T2      2 / channel
-        18      diff, the DirectPhong x and n, spot cone compare
-        19-20   q normalised to 24 bits
-        19-31   x^n (DirectPhong): spec or spot factor                   4 / channel
-        21-26   1/Q (reciprocal divider)                                 1 / channel
-        27      att = 1/q in UQ4.14 (1.0 for directional lights)
-        32      f = att * spot (spot factor register of phase 0)         1 / channel
-        33      f diff, f spec, f * light ambient                       5 / channel
-        34      f diff * light diffuse, f spec * light specular         6 / channel
-        35      sum over the channels
-        36      accumulate over the rounds (saturating, UQ8.20)
-        37      round to the UQ4.14 operands
-        38      * material ambient, diffuse, specular                    9
-        39      + emission
-        40      round and saturate to COLOR
+        2-15    L^, |L|, |L|^2 per channel (normaliser with length)      8 / channel
+        16-19   L^.N^, L^.R^ (phase 1) or L^.S (phase 0)                 6 / channel
+        16-19   k1|L|, k2|L|^2 (shift, saturate), q = k0 + T1 + T2      2 / channel
+        20      diff, q, c (the DirectPhong x before rounding); 21: x, n, spot cone
+        22-34   x^n (DirectPhong): spec or spot factor                   4 / channel
+        21-23   q normalised to 24 bits
+        24-29   1/Q (reciprocal divider)                                 1 / channel
+        30, 31  att = 1/q in UQ4.14 (1.0 for directional lights)
+        35-37   f = att * spot (spot factor register of phase 0)         1 / channel
+        38-40   f diff, f spec, f * light ambient                       5 / channel
+        41-43   f diff * light diffuse, f spec * light specular         6 / channel
+        44      sum over the channels
+        45      accumulate over the rounds (saturating, UQ8.20)
+        46      round to the UQ4.14 operands
+        47, 48  * material ambient, diffuse, specular                    9
+        49, 50  + emission
+        51      round and saturate to COLOR
 
     Resources at the defaults (C = 2): 89 multipliers, every operand at most 18 bits
     (``LightingParams.multiplier_count``: 23 shared, the N' and R normalisers 7 each and
@@ -198,7 +200,7 @@ class Lighting(wiring.Component):
         C = p.light_channels
         L = self.latency
         pi, po = _End("pipe_i"), _End("pipe_o")
-        pipe = StallPipeline(m, pi, po, L)
+        pipe = StallPipeline(m, pi, po, L, platform=platform)
         reg = pipe.reg
 
         def carry(value, stage, name):
@@ -256,68 +258,76 @@ class Lighting(wiring.Component):
         # ---- shared normalisers, from stage 1 to 13 (then one more register)
         nh = normalize_stages(m, pipe, [pay1.nx, pay1.ny, pay1.nz], p.norm_n, prefix="nrm_n")
         rh = normalize_stages(m, pipe, [pay1.rx, pay1.ry, pay1.rz], p.norm_r, prefix="nrm_r")
-        assert NORMALIZE_LATENCY == 12
-        nh14 = [reg(u, name=f"nh{a}14") for a, u in zip("xyz", nh["u"], strict=True)]
-        rh14 = [reg(u, name=f"rh{a}14") for a, u in zip("xyz", rh["u"], strict=True)]
+        assert NORMALIZE_LATENCY == 13
+        nh15 = [reg(u, name=f"nh{a}15") for a, u in zip("xyz", nh["u"], strict=True)]
+        rh15 = [reg(u, name=f"rh{a}15") for a, u in zip("xyz", rh["u"], strict=True)]
 
-        sums = {key: [[] for _ in range(3)] for key in "ADS"}  # stage 34 terms
+        sums = {key: [[] for _ in range(3)] for key in "ADS"}  # stage 43 terms
         for c in range(C):
-            self._channel(m, pipe, c, slots[c], round1, pay1, mat, nh14, rh14, sums, carry)
+            self._channel(m, pipe, c, slots[c], round1, pay1, mat, nh15, rh15, sums, carry)
 
-        # ---- 35: sum over the channels (< C 2**25 <= 2**28)
-        tot35 = {key: [reg(sum(terms[1:], terms[0]), name=f"tot{key}{j}35",
+        # ---- 44: sum over the channels (< C 2**25 <= 2**28); beside it the reflectance
+        # mode's start value, the cube colour x/255 in UQ1.16 -> UQ.20 (its own carry
+        # chain, a clock before the accumulator's)
+        tot44 = {key: [reg(sum(terms[1:], terms[0]), name=f"tot{key}{j}44",
                            shape=unsigned(ACC_BITS))
                        for j, terms in enumerate(sums[key])] for key in "ADS"}
-        # ---- 36: accumulate over the rounds; a pixel's rounds are consecutive here
         pay = carry(Cat(pay1.dr, pay1.dg, pay1.db, pay1.sr, pay1.sg, pay1.sb), 1, "cube")
-        cube35 = pay.at(35)
-        acc36 = {}
+        cube43 = pay.at(43)
+        # ---- 45: accumulate over the rounds; a pixel's rounds are consecutive here
+        acc45 = {}
         for key in "ADS":
-            acc36[key] = []
+            acc45[key] = []
             for j in range(3):
                 if key == "A":  # global ambient, UQ1.11 -> UQ.20
                     init = self.global_ambient[j] << (ACC_FRAC - COLOR.frac)
-                else:  # reflectance mode: the cube colour x/255 in UQ1.16 -> UQ.20
-                    x = cube35[8 * (j + (3 if key == "S" else 0)):][:8]
-                    init = Mux(self.mode, ((x << 8) + x + x[7]) << (ACC_FRAC - 16), 0)
-                acc = Signal(unsigned(ACC_BITS), name=f"acc{key}{j}36")
-                total = Signal(unsigned(ACC_BITS + 1), name=f"accsum{key}{j}35")
-                m.d.comb += total.eq(Mux(first.at(35), init, acc) + tot35[key][j])
-                clamped, _ = saturate(m, total, _ACC, f"accsat{key}{j}35")
-                with m.If(pipe.en & pipe.valid[34]):
+                else:
+                    x = cube43[8 * (j + (3 if key == "S" else 0)):][:8]
+                    init = reg(Mux(self.mode, ((x << 8) + x + x[7]) << (ACC_FRAC - 16), 0),
+                               name=f"init{key}{j}44")
+                acc = Signal(unsigned(ACC_BITS), name=f"acc{key}{j}45")
+                total = Signal(unsigned(ACC_BITS + 1), name=f"accsum{key}{j}44")
+                m.d.comb += total.eq(Mux(first.at(44), init, acc) + tot44[key][j])
+                clamped, _ = saturate(m, total, _ACC, f"accsat{key}{j}44")
+                with m.If(pipe.en & pipe.valid[43]):
                     m.d.sync += acc.eq(clamped)
-                acc36[key].append(acc)
-        # ---- 37: operands, rounded to UQ4.14 and saturated
+                acc45[key].append(acc)
+        # ---- 46: operands, rounded to UQ4.14 and saturated
         sh = ACC_FRAC - OPERAND.frac
-        op37 = {key: [reg(saturate(m, round_shift(a, sh), OPERAND, f"op{key}{j}36")[0],
-                          name=f"op{key}{j}37") for j, a in enumerate(acc36[key])]
+        op46 = {key: [reg(saturate(m, round_shift(a, sh), OPERAND, f"op{key}{j}45")[0],
+                          name=f"op{key}{j}46") for j, a in enumerate(acc45[key])]
                 for key in "ADS"}
-        # ---- 38: the material products (12 x 18 unsigned)
-        mrec = record_mux(mats, mat.at(37))
-        pa38 = [reg(dsp_mul(mrec.ambient[j], op37["A"][j]), name=f"pa{j}38") for j in range(3)]
-        pd38 = [reg(dsp_mul(mrec.diffuse[j], op37["D"][j]), name=f"pd{j}38") for j in range(3)]
-        ps38 = [reg(dsp_mul(mrec.specular[j], op37["S"][j]), name=f"ps{j}38") for j in range(3)]
-        em38 = [reg(mrec.emission[j], name=f"em{j}38") for j in range(3)]
-        # ---- 39: base = emission + ambient A + diffuse D, exact at 25 fraction bits.
-        # Emission has no bits below OPERAND.frac: added above them, it is a short second
-        # chain (as one three-operand sum Yosys builds an adder tree in LUTs)
-        b39 = []
+        # ---- 47, 48: the material products (12 x 18 unsigned), the record chosen at 46
+        # into the multipliers' registers
+        mrec = record_mux(mats, mat.at(46))
+        pa48, pd48, ps48 = ([pipe.mul(getattr(mrec, f)[j], op46[key][j], name=f"p{key}{j}48")
+                             for j in range(3)]
+                            for f, key in (("ambient", "A"), ("diffuse", "D"),
+                                           ("specular", "S")))
+        em48 = [pipe.delay(reg(mrec.emission[j], name=f"em{j}47"), 1, name=f"em{j}")
+                for j in range(3)]
+        # ---- 49, 50: base = emission + ambient A + diffuse D, exact at 25 fraction bits.
+        # Emission has no bits below OPERAND.frac: added above them, a second, short
+        # carry chain, in the next clock (as one three-operand sum Yosys builds an adder
+        # tree in LUTs)
+        b50 = []
         for j in range(3):
-            ad = Signal(unsigned(COLOR.width + OPERAND.width + 1), name=f"ad{j}38")
-            m.d.comb += ad.eq(pa38[j] + pd38[j])
-            b39.append(reg(Cat(ad[:OPERAND.frac], ad[OPERAND.frac:] + em38[j]), name=f"b{j}39",
-                           shape=unsigned(COLOR.width + OPERAND.width + 2)))
-        s39 = [reg(ps38[j], name=f"s{j}39") for j in range(3)]
-        # ---- 40: round half up to COLOR, saturate
+            ad49 = reg(pa48[j] + pd48[j], name=f"ad{j}49",
+                       shape=unsigned(COLOR.width + OPERAND.width + 1))
+            em49 = reg(em48[j], name=f"em{j}49")
+            b50.append(reg(Cat(ad49[:OPERAND.frac], ad49[OPERAND.frac:] + em49),
+                           name=f"b{j}50", shape=unsigned(COLOR.width + OPERAND.width + 2)))
+        s50 = [pipe.delay(ps48[j], 2, name=f"s{j}50") for j in range(3)]
+        # ---- 51: round half up to COLOR, saturate
         for j, ch in enumerate("rgb"):
-            for name, v in ((f"base_{ch}", b39[j]), (f"spec_{ch}", s39[j])):
-                out = reg(saturate(m, round_shift(v, OPERAND.frac), COLOR, f"{name}39")[0],
-                          name=f"{name}40")
+            for name, v in ((f"base_{ch}", b50[j]), (f"spec_{ch}", s50[j])):
+                out = reg(saturate(m, round_shift(v, OPERAND.frac), COLOR, f"{name}50")[0],
+                          name=f"{name}51")
                 m.d.comb += self.o.payload[name].eq(out)
         return m
 
-    def _channel(self, m, pipe, c, chan, round1, pay1, mat, nh14, rh14, sums, carry):
-        """Channel ``c``: its slot at stage 1, then everything up to the stage-34 terms."""
+    def _channel(self, m, pipe, c, chan, round1, pay1, mat, nh15, rh15, sums, carry):
+        """Channel ``c``: its slot at stage 1, then everything up to the stage-43 terms."""
         p = self.params
         C, V = p.light_channels, p.vec_frac
         reg = pipe.reg
@@ -356,55 +366,60 @@ class Lighting(wiring.Component):
                    name=f"{pre}_l{a}2", shape=signed(p.norm_l.width))
                for j, (a, pos) in enumerate(zip("xyz", (pay1.px, pay1.py, pay1.pz),
                                                 strict=True))]
-        # ---- 2-14: L^ (S1.V), |L| and |L|^2
+        # ---- 2-15: L^ (S1.V), |L| and |L|^2
         ln = normalize_stages(m, pipe, lv2, p.norm_l, prefix=f"{pre}_nrm_l")
         lh = ln["u"]
-        # ---- 15: dot-product terms, 18 x 18 signed; phase 0 dots L^ with the spot
-        # direction S (S1.14, aligned to S1.V), phase 1 with R^
-        r14 = rec(14)
-        sp14 = sp.at(14)
-        other = [Mux(sp14, Cat(Const(0, V - VECTOR.frac), r14.spot_direction[j]).as_signed(),
-                     rh14[j]) for j in range(3)]
-        pn15 = [reg(dsp_mul(lh[j], nh14[j]), name=f"{pre}_pn{j}15") for j in range(3)]
-        pa15 = [reg(dsp_mul(lh[j], other[j].as_signed()), name=f"{pre}_pa{j}15")
+        # ---- 16, 17: dot-product terms, 18 x 18 signed; phase 0 dots L^ with the spot
+        # direction S (S1.14, aligned to S1.V), phase 1 with R^ (every product here and
+        # below ``pipe.mul``: on ECP5 a MULT18X18D with its input and output registers)
+        r15 = rec(15)
+        sp15 = sp.at(15)
+        other = [Mux(sp15, Cat(Const(0, V - VECTOR.frac), r15.spot_direction[j]).as_signed(),
+                     rh15[j]) for j in range(3)]
+        pn17 = [pipe.mul(lh[j], nh15[j], name=f"{pre}_pn{j}17") for j in range(3)]
+        pa17 = [pipe.mul(lh[j], other[j].as_signed(), name=f"{pre}_pa{j}17")
                 for j in range(3)]
         # attenuation terms: k1_mant x len_mant and k2_mant x sq_mant, 16 x 18 unsigned;
         # right shifts r = shift - exponent (r <= 0: the term saturates q)
-        p1_15 = reg(dsp_mul(r14.k1_mant, ln["len_mant"]), name=f"{pre}_p1_15")
-        p2_15 = reg(dsp_mul(r14.k2_mant, ln["sq_mant"]), name=f"{pre}_p2_15")
-        r1_15 = reg(r14.k1_shift - ln["len_exp"], name=f"{pre}_r1_15", shape=signed(8))
-        r2_15 = reg(r14.k2_shift - ln["sq_exp"], name=f"{pre}_r2_15", shape=signed(8))
-        # ---- 16: partial sums of the dots; the shifted terms with one rounding bit
-        pn16 = [reg(pn15[0] + pn15[1], name=f"{pre}_pn01_16"), reg(pn15[2], name=f"{pre}_pn2_16")]
-        pa16 = [reg(pa15[0] + pa15[1], name=f"{pre}_pa01_16"), reg(pa15[2], name=f"{pre}_pa2_16")]
-        tw = p1_15.shape().width + 1
-        t16, sat16 = [], []
-        for k, (prod, r) in enumerate(((p1_15, r1_15), (p2_15, r2_15))):
-            t16.append(reg(((prod << 1) >> r.as_unsigned()[:6])[:tw], name=f"{pre}_t{k}16",
+        p1_17 = pipe.mul(r15.k1_mant, ln["len_mant"], name=f"{pre}_p1_17")
+        p2_17 = pipe.mul(r15.k2_mant, ln["sq_mant"], name=f"{pre}_p2_17")
+        r1_17 = pipe.delay(reg(r15.k1_shift - ln["len_exp"], name=f"{pre}_r1_16",
+                               shape=signed(8)), 1, name=f"{pre}_r1")
+        r2_17 = pipe.delay(reg(r15.k2_shift - ln["sq_exp"], name=f"{pre}_r2_16",
+                               shape=signed(8)), 1, name=f"{pre}_r2")
+        # ---- 18: partial sums of the dots; the shifted terms with one rounding bit
+        pn18 = [reg(pn17[0] + pn17[1], name=f"{pre}_pn01_18"), reg(pn17[2], name=f"{pre}_pn2_18")]
+        pa18 = [reg(pa17[0] + pa17[1], name=f"{pre}_pa01_18"), reg(pa17[2], name=f"{pre}_pa2_18")]
+        tw = p1_17.shape().width + 1
+        t18, sat18 = [], []
+        for k, (prod, r) in enumerate(((p1_17, r1_17), (p2_17, r2_17))):
+            t18.append(reg(((prod << 1) >> r.as_unsigned()[:6])[:tw], name=f"{pre}_t{k}18",
                            shape=unsigned(tw)))
-            sat16.append(reg((r <= 0) & (prod != 0), name=f"{pre}_sat{k}16"))
-        # ---- 17: dots exact at 2V fraction bits; T1 + T2 rounded. (t + 1) >> 1 is
+            sat18.append(reg((r <= 0) & (prod != 0), name=f"{pre}_sat{k}18"))
+        # ---- 19: dots exact at 2V fraction bits; T1 + T2 rounded. (t + 1) >> 1 is
         # (t >> 1) + t[0]: the two low bits are carry-ins, T1's here and T2's in q, not
         # two incrementers
-        dn17 = reg(pn16[0] + pn16[1], name=f"{pre}_dn17", shape=signed(2 * V + 6))
-        da17 = reg(pa16[0] + pa16[1], name=f"{pre}_da17", shape=signed(2 * V + 6))
-        t17 = reg((t16[0] >> 1) + (t16[1] >> 1) + t16[0][0], name=f"{pre}_t17",
+        dn19 = reg(pn18[0] + pn18[1], name=f"{pre}_dn19", shape=signed(2 * V + 6))
+        da19 = reg(pa18[0] + pa18[1], name=f"{pre}_da19", shape=signed(2 * V + 6))
+        t19 = reg((t18[0] >> 1) + (t18[1] >> 1) + t18[0][0], name=f"{pre}_t19",
                   shape=unsigned(tw))
-        tc17 = reg(t16[1][0], name=f"{pre}_tc17")
-        sat17 = reg(sat16[0] | sat16[1], name=f"{pre}_sat17")
-        # ---- 18: diff, the DirectPhong operands, the cone compare; q
+        tc19 = reg(t18[1][0], name=f"{pre}_tc19")
+        sat19 = reg(sat18[0] | sat18[1], name=f"{pre}_sat19")
+        # ---- 20: diff, q, and c for the DirectPhong operand and the cone compare; 21:
+        # those two (each a carry chain behind c's)
         # Every use of a dot d (c = -dS or dR, dN) reads only hi = d >> (V - 1) and
         # whether d is 0: round(d / 2**V) = (hi + 1) >> 1, and the cone threshold
         # cos_cutoff 2**(2V - 15) is a multiple of 2**(V - 1). So c is negated at hi's width,
         # -d >> (V - 1) = ~(d >> (V - 1)) + (d's low V - 1 bits all 0), and the chains
         # span V + 8 bits, not 2V + 7.
-        r17 = rec(17)
-        sp17 = sp.at(17)
+        r19 = rec(19)
+        sp19 = sp.at(19)
         hw = 2 * V + 7 - (V - 1)
-        ahi = Signal(signed(hw), name=f"{pre}_ahi17")
-        chi = Signal(signed(hw), name=f"{pre}_chi17")
-        m.d.comb += [ahi.eq(da17 >> (V - 1)),
-                     chi.eq(Mux(sp17, ~ahi, ahi) + (sp17 & ~da17[:V - 1].any()))]
+        ahi = Signal(signed(hw), name=f"{pre}_ahi19")
+        m.d.comb += ahi.eq(da19 >> (V - 1))
+        chi = reg(Mux(sp19, ~ahi, ahi) + (sp19 & ~da19[:V - 1].any()), name=f"{pre}_chi20",
+                  shape=signed(hw))
+        nza20 = reg(da19.any(), name=f"{pre}_nza20")
 
         def unit(hi, nonzero, name):  # clamp(round(d / 2**V), 0, 1.0) in UQ1.V; and d > 0
             pos = Signal(name=f"{pre}_{name}_pos")
@@ -415,70 +430,83 @@ class Lighting(wiring.Component):
             m.d.comb += r.eq((hi[:V + 2] + 1) >> 1)
             return Mux(pos, Mux(over, 1 << V, r), 0), pos
 
-        xval, _ = unit(chi, da17.any(), "x")
-        x18 = reg(xval, name=f"{pre}_x18", shape=unsigned(V + 1))
-        n18 = reg(Mux(sp17, r17.spot_exponent, record_mux(mats, mat.at(17)).shininess),
-                  name=f"{pre}_n18")
-        cone18 = reg((chi >> (V + 1 - COS.frac)) >= r17.spot_cos_cutoff, name=f"{pre}_cone18")
-        dval, dpos = unit(dn17 >> (V - 1), dn17.any(), "d")
-        diff18 = reg(dval, name=f"{pre}_diff18", shape=unsigned(V + 1))
-        dpos18 = reg(dpos, name=f"{pre}_dpos18")
-        qsum = Signal(unsigned(tw + 2), name=f"{pre}_qsum17")
-        m.d.comb += qsum.eq(r17.k0 + t17 + tc17)
-        qsat, _ = saturate(m, qsum, Q_FORMAT, f"{pre}_qsat17")
-        q18 = reg(Mux(sat17, Q_FORMAT.max_code, qsat), name=f"{pre}_q18")
-        # ---- 19-31: x^n, the specular term (phase 1) or the spot factor (phase 0)
-        y31, _ = phong_stages(m, pipe, x18, n18, p.phong, prefix=f"{pre}_phong")
-        assert 18 + PHONG_LATENCY == 31
-        # ---- 19, 20: q normalised to the divider's 24 bits (the top bit set, q > 0)
-        lz19 = reg(leading_zeros(m, q18, name=f"{pre}_qlz18"), name=f"{pre}_qlz19")
-        q19 = reg(q18, name=f"{pre}_q19")
+        xval, _ = unit(chi, nza20, "x")
+        x21 = reg(xval, name=f"{pre}_x21", shape=unsigned(V + 1))
+        n20 = reg(Mux(sp19, r19.spot_exponent, record_mux(mats, mat.at(19)).shininess),
+                  name=f"{pre}_n20")
+        n21 = reg(n20, name=f"{pre}_n21")
+        cone21 = reg((chi >> (V + 1 - COS.frac)) >= rec(20).spot_cos_cutoff,
+                     name=f"{pre}_cone21")
+        dval, dpos = unit(dn19 >> (V - 1), dn19.any(), "d")
+        diff20 = reg(dval, name=f"{pre}_diff20", shape=unsigned(V + 1))
+        dpos20 = reg(dpos, name=f"{pre}_dpos20")
+        qsum = Signal(unsigned(tw + 2), name=f"{pre}_qsum19")
+        m.d.comb += qsum.eq(r19.k0 + t19 + tc19)
+        qsat, _ = saturate(m, qsum, Q_FORMAT, f"{pre}_qsat19")
+        q20 = reg(Mux(sat19, Q_FORMAT.max_code, qsat), name=f"{pre}_q20")
+        # ---- 22-34: x^n, the specular term (phase 1) or the spot factor (phase 0)
+        y34, _ = phong_stages(m, pipe, x21, n21, p.phong, prefix=f"{pre}_phong")
+        assert 21 + PHONG_LATENCY == 34
+        # ---- 21-23: q normalised to the divider's 24 bits (the top bit set, q > 0)
+        q21 = reg(q20, name=f"{pre}_q21")
+        lz22 = reg(leading_zeros(m, q21, name=f"{pre}_qlz21"), name=f"{pre}_qlz22")
+        q22 = reg(q21, name=f"{pre}_q22")
         drop = Q_FORMAT.width - p.recip.width
-        qn20 = reg((q19 << lz19)[drop:Q_FORMAT.width], name=f"{pre}_qn20",
+        qn23 = reg((q22 << lz22)[drop:Q_FORMAT.width], name=f"{pre}_qn23",
                    shape=unsigned(p.recip.width))
-        lz = carry(lz19, 19, f"{pre}_qlz")
-        # ---- 21-26: 1/Q = mant 2**-17 2**-shift; Q is normalised (or 0) already
-        mant26, shift26, zero26 = reciprocal_stages(m, pipe, qn20, p.recip,
+        lz = carry(lz22, 22, f"{pre}_qlz")
+        # ---- 24-29: 1/Q = mant 2**-17 2**-shift; Q is normalised (or 0) already
+        mant29, shift29, zero29 = reciprocal_stages(m, pipe, qn23, p.recip,
                                                     prefix=f"{pre}_recip", normalized=True)
-        assert 20 + RECIPROCAL_LATENCY == 26
-        # ---- 27: att = mant 2**e, e = lz + offset - shift: e >= 1 saturates (mant >=
-        # 2**17); else round(mant >> -e), -e <= 24 + 5
-        ne = Signal(signed(8), name=f"{pre}_ne26")
-        m.d.comb += ne.eq(shift26 - lz.at(26) - p.att_exp_offset)
-        att_r = (((mant26 << 1) >> ne.as_unsigned()[:5]) + 1) >> 1
-        att27 = reg(Mux(rec(26).directional, 1 << ATT.frac,
-                        Mux(zero26 | (ne < 0), ATT.max_code, att_r)),
-                    name=f"{pre}_att27", shape=unsigned(ATT.width))
-        att31 = pipe.delay(att27, 4, name=f"{pre}_att")
-        # ---- 32: the spot factor. A spot light's phase-0 slot leaves its c^e (or 0
-        # outside the cone) in spot_prev as it moves on; its phase-1 slot is right
-        # behind it (the next enabled clock) and reads it here.
-        sp31 = sp.at(31)
-        cone31 = pipe.delay(cone18, 13, name=f"{pre}_cone")
+        assert 23 + RECIPROCAL_LATENCY == 29
+        # ---- 30, 31: att = mant 2**e, e = lz + offset - shift: e >= 1 saturates (mant >=
+        # 2**17); else round(mant >> -e), -e <= 24 + 5. The exponent, then the shift and
+        # the rounding.
+        ne30 = reg(shift29 - lz.at(29) - p.att_exp_offset, name=f"{pre}_ne30",
+                   shape=signed(8))
+        mant30 = reg(mant29, name=f"{pre}_mant30")
+        zero30 = reg(zero29, name=f"{pre}_zero30")
+        dir30 = reg(rec(29).directional, name=f"{pre}_dir30")
+        att_r = (((mant30 << 1) >> ne30.as_unsigned()[:5]) + 1) >> 1
+        att31 = reg(Mux(dir30, 1 << ATT.frac,
+                        Mux(zero30 | (ne30 < 0), ATT.max_code, att_r)),
+                    name=f"{pre}_att31", shape=unsigned(ATT.width))
+        att34 = pipe.delay(att31, 3, name=f"{pre}_att")
+        # ---- 35, 36: the spot factor. A spot light's phase-0 slot leaves its c^e (or 0
+        # outside the cone) in spot_prev as it moves on from stage 34; its phase-1 slot
+        # is right behind it (the next enabled clock) and reads it into the multiplier's
+        # register. 37: the product rounded.
+        sp34 = sp.at(34)
+        cone34 = pipe.delay(cone21, 13, name=f"{pre}_cone")
         spot_prev = Signal(unsigned(16), name=f"{pre}_spot_prev")
-        with m.If(pipe.en & pipe.valid[30] & sp31):
-            m.d.sync += spot_prev.eq(Mux(cone31, y31, 0))
-        spot31 = Mux(rec(31).spot, spot_prev, 1 << 15)
-        live31 = sv.at(31) & ~sp31
-        f32 = reg(Mux(live31, round_shift(dsp_mul(att31, spot31), 15), 0),
-                  name=f"{pre}_f32", shape=unsigned(ATT.width))
-        spec32 = reg(Mux(pipe.delay(dpos18, 13, name=f"{pre}_dpos"), y31, 0),
-                     name=f"{pre}_spec32")
-        diff32 = pipe.delay(diff18, 14, name=f"{pre}_diff")
-        # ---- 33: f diff, f spec (UQ4.14), f * light ambient (UQ.20)
+        with m.If(pipe.en & pipe.valid[33] & sp34):
+            m.d.sync += spot_prev.eq(Mux(cone34, y34, 0))
+        spot34 = Mux(rec(34).spot, spot_prev, 1 << 15)
+        live36 = pipe.delay(sv.at(34) & ~sp34, 2, name=f"{pre}_live")
+        f36 = pipe.mul(att34, spot34, name=f"{pre}_f36")
+        f37 = reg(Mux(live36, round_shift(f36, 15), 0), name=f"{pre}_f37",
+                  shape=unsigned(ATT.width))
+        spec35 = reg(Mux(pipe.delay(dpos20, 14, name=f"{pre}_dpos"), y34, 0),
+                     name=f"{pre}_spec35")
+        spec37 = pipe.delay(spec35, 2, name=f"{pre}_spec")
+        diff37 = pipe.delay(diff20, 17, name=f"{pre}_diff")
+        # ---- 38-40: f diff, f spec (UQ4.14), f * light ambient (UQ.20): products, then
+        # rounded
         sh = ATT.frac + COLOR.frac - ACC_FRAC
-        r32 = rec(32)
-        fd33 = reg(round_shift(dsp_mul(f32, diff32), V), name=f"{pre}_fd33",
-                   shape=unsigned(ATT.width))
-        fs33 = reg(round_shift(dsp_mul(f32, spec32), 15), name=f"{pre}_fs33",
-                   shape=unsigned(ATT.width))
-        a33 = [reg(round_shift(dsp_mul(f32, r32.ambient[j]), sh),
-                   name=f"{pre}_a{j}33") for j in range(3)]
-        # ---- 34: f diff * light diffuse, f spec * light specular
-        r33 = rec(33)
+        r37 = rec(37)
+        fd40 = reg(round_shift(pipe.mul(f37, diff37, name=f"{pre}_fd39"), V),
+                   name=f"{pre}_fd40", shape=unsigned(ATT.width))
+        fs40 = reg(round_shift(pipe.mul(f37, spec37, name=f"{pre}_fs39"), 15),
+                   name=f"{pre}_fs40", shape=unsigned(ATT.width))
+        a40 = [reg(round_shift(pipe.mul(f37, r37.ambient[j], name=f"{pre}_pa{j}39"), sh),
+                   name=f"{pre}_a{j}40") for j in range(3)]
+        # ---- 41-43: f diff * light diffuse, f spec * light specular
+        r40 = rec(40)
         for j in range(3):
-            sums["A"][j].append(reg(a33[j], name=f"{pre}_a{j}34"))
-            sums["D"][j].append(reg(round_shift(dsp_mul(fd33, r33.diffuse[j]), sh),
-                                    name=f"{pre}_d{j}34"))
-            sums["S"][j].append(reg(round_shift(dsp_mul(fs33, r33.specular[j]), sh),
-                                    name=f"{pre}_s{j}34"))
+            sums["A"][j].append(pipe.delay(a40[j], 3, name=f"{pre}_a{j}"))
+            sums["D"][j].append(reg(round_shift(pipe.mul(fd40, r40.diffuse[j],
+                                                         name=f"{pre}_pd{j}42"), sh),
+                                    name=f"{pre}_d{j}43"))
+            sums["S"][j].append(reg(round_shift(pipe.mul(fs40, r40.specular[j],
+                                                         name=f"{pre}_ps{j}42"), sh),
+                                    name=f"{pre}_s{j}43"))

@@ -5,14 +5,14 @@ from amaranth.lib import data, stream, wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
-from hdl.pipeline import StallPipeline, dsp_mul
+from hdl.pipeline import StallPipeline
 from hdl.reciprocal import leading_zeros
 from model.normalize import INPUT_FIELDS, LEN_FRAC, RSQRT_BITS, UNIT_FIELDS, NormalizeParams
 
 __all__ = ["NORMALIZE_LATENCY", "Normalizer", "normalize_stages"]
 
 #: Clocks from (x, y, z) to the unit vector (and the length) in :func:`normalize_stages`.
-NORMALIZE_LATENCY = 12
+NORMALIZE_LATENCY = 13
 
 
 class Normalizer(wiring.Component):
@@ -49,22 +49,25 @@ class Normalizer(wiring.Component):
         ``clamped`` = 1. ``len_mant`` in UQ1.17, in [2**17, 2**18) for v != 0, and
         |v| ~= len_mant * 2**-17 * 2**len_exp (relative error below 2**-16).
 
-    Pipeline (one multiply, wide add, leading-zero count or shift per stage)::
+    Pipeline (one multiply, wide add, leading-zero count or shift per stage; every
+    product ``pipe.mul``, on ECP5 a MULT18X18D with its input and output registers)::
 
-        1  magnitudes a_i = |v_i| (clamped), w-1 bits; signs
+        1  magnitudes a_i = |v_i| (clamped), w-1 bits; signs (the squares' operands)
         2  squares a_i^2                                               3 DSP
         3  ax^2 + ay^2
         4  s = |v|^2, exact, 2w bits
         5  leading zeros of s
         6  sn = s << lz; octave hi = lz even; k = (2w-1-lz) >> 1
         7  read the rsqrt ROM (row = hi, top K bits of sn's fraction)
-        8  c1 * dx                                                     1 DSP
-        9  Y = (c0 << D) - c1 dx, rounded to UQ0.18 by the shift; clamp
-       10  a_i * Y (and m1c * Y for the length)                        3 (+1) DSP
-       11  shift right by 17 + k - OF (keeps one rounding bit)
-       12  round half up on the magnitude, apply the sign
+        8  c1, dx into the multiplier's registers
+        9  c1 * dx                                                     1 DSP
+       10  Y = (c0 << D) - c1 dx, rounded to UQ0.18 by the shift; clamp (the scale
+           products' operand)
+       11  a_i * Y (and m1c * Y for the length)                        3 (+1) DSP
+       12  shift right by 17 + k - OF (keeps one rounding bit)
+       13  round half up on the magnitude, apply the sign
 
-    Latency 12 clocks at every width; throughput one result per clock when ``o`` is
+    Latency 13 clocks at every width; throughput one result per clock when ``o`` is
     not stalled. Resources at the defaults: 7 multipliers (8 with the length): 3 x
     15x15 unsigned, one 14x18 unsigned, 3 x 15x18 unsigned (with the length one 18x18
     unsigned); one ROM of 512 x 37 bits (c0 23, c1 14), 18,944 bits; a 32-bit leading
@@ -91,7 +94,7 @@ class Normalizer(wiring.Component):
 
     def elaborate(self, platform):
         m = Module()
-        pipe = StallPipeline(m, self.i, self.o, self.latency)
+        pipe = StallPipeline(m, self.i, self.o, self.latency, platform=platform)
         res = normalize_stages(m, pipe, [self.i.payload[k] for k in INPUT_FIELDS], self.params)
         for k, u in zip(UNIT_FIELDS, res["u"], strict=True):
             m.d.comb += self.o.payload[k].eq(u)
@@ -126,17 +129,20 @@ def normalize_stages(m, pipe, v, p: NormalizeParams, *, prefix="norm") -> dict:
 
     axes = "xyz"
     # 1: magnitudes; -2**(w-1) is clamped to -(2**(w-1)-1) so that |v_i| fits w-1 bits
-    a1, neg1 = [], []
+    a1, neg1, mags = [], [], []
     for ax, c in zip(axes, v, strict=True):
         c = c.as_signed()
-        mag = Mux(c == p.input_format.min_code, p.max_mag, Mux(c < 0, -c, c))
+        mag = Signal(unsigned(p.mag_bits), name=f"{prefix}_mag{ax}0")
+        m.d.comb += mag.eq(Mux(c == p.input_format.min_code, p.max_mag, Mux(c < 0, -c, c)))
+        mags.append(mag)
         a1.append(reg(mag, f"a{ax}1", unsigned(p.mag_bits)))
         neg1.append(reg(c < 0, f"neg{ax}1"))
     clamped1 = reg(Cat(*(c.as_signed() == p.input_format.min_code for c in v)).any(),
                    "clamped1")
-    # 2: exact squares, (w-1)x(w-1) unsigned -> 2w-2 bits
-    sq2 = [reg(dsp_mul(a, a), f"sq{ax}2", unsigned(p.sq_bits))
-           for ax, a in zip(axes, a1, strict=True)]
+    # 2: exact squares, (w-1)x(w-1) unsigned -> 2w-2 bits; the operand registers are
+    # the multiplier's (a1 is the copy the scale products read)
+    sq2 = [pipe.mul(mag, mag, name=f"{prefix}_sq{ax}2", shape=unsigned(p.sq_bits))
+           for ax, mag in zip(axes, mags, strict=True)]
     # 3, 4: s = |v|^2 < 3 * 2**(2w-2) < 2**(2w), one adder level per stage
     sxy3 = reg(sq2[0] + sq2[1], "sxy3", unsigned(p.sq_bits + 1))
     sz3 = reg(sq2[2], "sz3")
@@ -170,44 +176,48 @@ def normalize_stages(m, pipe, v, p: NormalizeParams, *, prefix="norm") -> dict:
     else:
         m1c = Cat(Const(0, LEN_FRAC + 1 - S), sn6)
     m1c7 = reg(m1c, "m1c7", unsigned(LEN_FRAC + 1))
-    # 8: c1 * dx, (G-K) x D unsigned
-    prod8 = reg(dsp_mul(rd.data.c1, dx7), "prod8")
-    c0_8 = reg(rd.data.c0, "c0_8")
-    # 9: Y = interpolated value at G+D fraction bits >> (G+D-18); c0 carries the rounding
-    # constant, so the floor is round to nearest. Y <= 2**18: clamp the one code 2**18.
-    ydiff = Signal(unsigned(p.c0_bits + D), name=f"{prefix}_ydiff8")
-    m.d.comb += ydiff.eq((c0_8 << D) - prod8)
+    # 8, 9: c1 * dx, (G-K) x D unsigned: the ROM word into the multiplier's registers
+    prod9 = pipe.mul(rd.data.c1, dx7, name=f"{prefix}_prod9")
+    c0_9 = delay(rd.data.c0, 2, "c0")
+    # 10: Y = interpolated value at G+D fraction bits >> (G+D-18); c0 carries the
+    # rounding constant, so the floor is round to nearest. Y <= 2**18: clamp the one code
+    # 2**18 (a test of the bits above 18). Y goes into the scale products' registers.
+    ydiff = Signal(unsigned(p.c0_bits + D), name=f"{prefix}_ydiff9")
+    m.d.comb += ydiff.eq((c0_9 << D) - prod9)
     yfull = ydiff[p.y_shift:]
-    y9 = reg(Mux(yfull >= (1 << RSQRT_BITS), (1 << RSQRT_BITS) - 1, yfull), "y9",
-             unsigned(RSQRT_BITS))
-    # 10: scale products, (w-1) x 18 unsigned; the length's 18 x 18 unsigned
+    y_in = Signal(unsigned(RSQRT_BITS), name=f"{prefix}_y9")
+    m.d.comb += y_in.eq(Mux(yfull[RSQRT_BITS:].any(), (1 << RSQRT_BITS) - 1, yfull))
+    # 10, 11: scale products, (w-1) x 18 unsigned; the length's 18 x 18 unsigned
     a9 = [delay(a, 8, f"a{ax}") for ax, a in zip(axes, a1, strict=True)]
-    p10 = [reg(dsp_mul(a, y9), f"p{ax}10") for ax, a in zip(axes, a9, strict=True)]
-    k10 = delay(k6, 4, "k")
-    # 11: u = floor(2 a Y / 2**(18+k-OF)) = (a Y) >> (17+k-OF); |u| <= 2**(OF+1) + 1
+    p11 = [pipe.mul(a, y_in, name=f"{prefix}_p{ax}11") for ax, a in zip(axes, a9, strict=True)]
+    # 12: u = floor(2 a Y / 2**(18+k-OF)) = (a Y) >> (17+k-OF); |u| <= 2**(OF+1) + 1;
+    # the shift amount is added up a clock ahead
+    ks11 = reg(delay(k6, 4, "k") + (RSQRT_BITS - 1 - OF), "ks11")
     ub = OF + 3
-    u11 = [reg((pv >> (k10 + (RSQRT_BITS - 1 - OF)))[:ub], f"u{ax}11", unsigned(ub))
-           for ax, pv in zip(axes, p10, strict=True)]
-    # 12: +-(u + 1) >> 1: round half up of the magnitude, then the sign (symmetric);
+    u12 = [reg((pv >> ks11)[:ub], f"u{ax}12", unsigned(ub))
+           for ax, pv in zip(axes, p11, strict=True)]
+    # 13: +-(u + 1) >> 1: round half up of the magnitude, then the sign (symmetric);
     # ~u + 1 = -u gives (-u) >> 1 = -((u + 1) >> 1) from the same adder
-    neg11 = [delay(n, 10, f"neg{ax}") for ax, n in zip(axes, neg1, strict=True)]
-    u12 = []
-    for ax, u, neg in zip(axes, u11, neg11, strict=True):
+    neg12 = [delay(n, 11, f"neg{ax}") for ax, n in zip(axes, neg1, strict=True)]
+    u13 = []
+    for ax, u, neg in zip(axes, u12, neg12, strict=True):
         us = Cat(u, Const(0, 1)).as_signed()
         sv = Mux(neg, ~us, us)
-        u12.append(reg((sv + 1) >> 1, f"u{ax}12", signed(p.output_format.width)))
-    res = {"u": u12, "zero": delay(zero6, 6, "zero"), "clamped": delay(clamped1, 11, "clamped")}
+        u13.append(reg((sv + 1) >> 1, f"u{ax}13", signed(p.output_format.width)))
+    res = {"u": u13, "zero": delay(zero6, 7, "zero"), "clamped": delay(clamped1, 12, "clamped")}
     if p.with_length:
-        # 10: m1 * y; 11: floor(2 lm) = (m1c Y) >> (17 - hi); 12: round, clamp at 2**18-1
-        plen10 = reg(dsp_mul(delay(m1c7, 2, "m1c"), y9), "plen10")
-        hi10 = delay(hi6, 4, "hi")
-        l11 = reg(Mux(hi10, plen10 >> (RSQRT_BITS - 2), plen10 >> (RSQRT_BITS - 1)), "l11",
+        # 10, 11: m1 * y; 12: floor(2 lm) = (m1c Y) >> (17 - hi); 13: round, clamp at
+        # 2**18-1 (a test of the bits above 18)
+        plen11 = pipe.mul(delay(m1c7, 2, "m1c"), y_in, name=f"{prefix}_plen11")
+        hi11 = delay(hi6, 5, "hi")
+        l12 = reg(Mux(hi11, plen11 >> (RSQRT_BITS - 2), plen11 >> (RSQRT_BITS - 1)), "l12",
                   unsigned(LEN_FRAC + 3))
-        lr = Signal(unsigned(LEN_FRAC + 3), name=f"{prefix}_lr11")
-        m.d.comb += lr.eq((l11 + 1) >> 1)
+        lr = Signal(unsigned(LEN_FRAC + 3), name=f"{prefix}_lr12")
+        m.d.comb += lr.eq((l12 + 1) >> 1)
         lmax = (1 << (LEN_FRAC + 1)) - 1
-        res["len_mant"] = reg(Mux(lr > lmax, lmax, lr), "lm12", unsigned(LEN_FRAC + 1))
-        res["len_exp"] = delay(k10, 2, "k10")
-        res["sq_mant"] = delay(m1c7, 5, "sqm")
-        res["sq_exp"] = delay(bs6, 6, "sqe")
+        res["len_mant"] = reg(Mux(lr[LEN_FRAC + 1:].any(), lmax, lr), "lm13",
+                              unsigned(LEN_FRAC + 1))
+        res["len_exp"] = delay(k6, 7, "k12")
+        res["sq_mant"] = delay(m1c7, 6, "sqm")
+        res["sq_exp"] = delay(bs6, 7, "sqe")
     return res

@@ -336,7 +336,7 @@ def test_cycle_model_rejects():
 def _count_multipliers(monkeypatch, dut):
     """Products written as ``dsp_mul`` and as ``pipe.mul`` (``registered_mul``)."""
     count = [0]
-    real = hdl.lighting.dsp_mul
+    real = hdl.pipeline.dsp_mul
     real_registered = hdl.pipeline.registered_mul
 
     def counting(a, b):
@@ -413,4 +413,4 @@ def test_rtl_cycle_exact_other_params(kwargs):
 
 
 def test_latency_constant():
-    assert Lighting.latency == LIGHTING_LATENCY == 40
+    assert Lighting.latency == LIGHTING_LATENCY == 51
