@@ -479,29 +479,49 @@ def walk_rows(p: RasterizerParams, records: dict, state: dict) -> dict:
 class RasterizerCycleModel:
     """Clock-by-clock model of ``hdl/rasterizer.py``: handshakes and fragments.
 
-    Two engines run concurrently. The *stepper* holds one row of the current record
-    (loaded straight from the record, so a record's first row is ready one clock after
-    it is accepted) and advances one row per clock when the row is empty or is taken.
-    The *emitter* holds the current span and emits one fragment per clock; when it
-    emits a span's last fragment (or is idle) it takes the stepper's row in the same
-    clock. So a covered pixel never costs a clock; an empty row costs one stepper clock
-    (hidden while the emitter is busy); the record is accepted in the clock its last
-    row is taken (or skipped), so triangles follow each other without a gap.
+    Four registered stages, each moving when the next one is free (the decisions of a
+    clock are taken on the registers alone: ``o.ready`` only fills or empties the skid).
+
+    * The *stepper* (a :class:`_Walk`) holds one row of the current record, loaded
+      straight from the record; it moves on (steps one row, becomes idle, or loads the
+      next record) when the row stage is free.
+    * The *row stage* holds the next non-empty span (start, fragments left, start
+      values, the triangle's steps and constants); it takes the stepper's row when it
+      is empty or the emitter takes its span, and drops an empty row.
+    * The *emitter* holds the current span and sends one fragment per clock; with a
+      span's last fragment (or when idle) it takes the row stage's span in the same
+      clock. It moves whenever the skid register is empty.
+    * The *skid register* takes the emitter's fragment when ``o`` does not; ``o`` shows
+      it first, and the emitter waits while it is full.
+
+    So a covered pixel, a row and a triangle never cost a clock; an empty row costs one
+    stepper clock (hidden while the emitter is busy); a record's first fragment comes 3
+    clocks after it is accepted when the unit was idle; the record is accepted in the
+    clock its last row moves to the row stage, so triangles follow each other without a
+    gap.
 
     ``outputs(o_ready)`` gives (o.valid, fragment or None, i.ready) for the current
-    clock; ``clock(i_valid, record, o_ready)`` advances one edge and returns whether
-    the record was accepted.
+    clock (none of them depends on ``o_ready``); ``clock(i_valid, record, o_ready)``
+    advances one edge and returns whether the record was accepted; ``busy`` is the
+    unit's ``busy`` output.
     """
 
     def __init__(self, p: RasterizerParams, state: dict):
         self.p = p
         self.x_max = _check_state(p, state)
         self.walk: _Walk | None = None
+        self.row: dict | None = None  # the row stage's span, None when not valid
         self.active = False
-        self.x = self.end = self.y = self.dir = 0
+        self.x = self.left = self.y = self.dir = 0  # left: fragments after this one
         self.acc: dict = {}
         self.step: dict = {}
         self.consts: dict = {}
+        self.skid: dict | None = None
+
+    @property
+    def busy(self) -> bool:
+        return bool((self.walk is not None and self.walk.busy) or self.row is not None
+                    or self.active or self.skid is not None)
 
     def _fragment(self) -> dict:
         shift = self.p.acc_bits - self.p.frag_bits
@@ -510,42 +530,57 @@ class RasterizerCycleModel:
         f.update(self.consts)
         return f
 
-    def _decide(self, o_ready: bool):
+    def _decide(self):
         w = self.walk
         busy = w is not None and w.busy
-        e_free = (not self.active) or (o_ready and self.x == self.end)
-        span = w.span() if busy else None
-        take = busy and not span[2] and e_free
-        advance = busy and (span[2] or take)
-        i_ready = (not busy) or (advance and w.last)
-        return e_free, span, take, advance, i_ready
+        e_go = self.skid is None
+        take = e_go and (not self.active or self.left == 0)
+        r_free = self.row is None or take
+        i_ready = (not busy) or (w.last and r_free)
+        return busy, e_go, take, r_free, i_ready
 
     def outputs(self, o_ready: bool) -> tuple[bool, dict | None, bool]:
-        *_, i_ready = self._decide(o_ready)
+        *_, i_ready = self._decide()
+        if self.skid is not None:
+            return True, dict(self.skid), i_ready
         return self.active, (self._fragment() if self.active else None), i_ready
 
     def clock(self, i_valid: bool, record: dict | None, o_ready: bool) -> bool:
-        e_free, span, take, advance, i_ready = self._decide(o_ready)
+        busy, e_go, take, r_free, i_ready = self._decide()
         w = self.walk
-        # emitter
-        if e_free:
-            if take:
-                start, end, _, acc = span
-                self.active, self.x, self.end, self.y = True, start, end, w.y
-                self.dir, self.acc = w.rec["dir"], acc
-                self.step = {pl: w.rec[f"{pl}_step"] for pl in PLANES}
-                self.consts = {c: w.rec[c] for c in self.p.constant_formats}
-            else:
-                self.active = False
+        # skid register
+        if self.skid is None:
+            if self.active and not o_ready:
+                self.skid = self._fragment()
         elif o_ready:
+            self.skid = None
+        # emitter
+        if take:
+            r = self.row
+            self.active = r is not None
+            if r is not None:
+                self.x, self.left, self.y, self.dir = r["x"], r["left"], r["y"], r["dir"]
+                self.acc, self.step, self.consts = r["acc"], r["step"], r["consts"]
+        elif e_go and self.active:
             self.x += -1 if self.dir else 1
+            self.left -= 1
             A = self.p.acc_bits
             self.acc = {pl: _wrap(self.acc[pl] + self.step[pl], A) for pl in PLANES}
+        # row stage
+        if r_free:
+            self.row = None
+            if busy:
+                start, end, empty, acc = w.span()
+                if not empty:
+                    self.row = {"x": start, "left": abs(end - start), "y": w.y,
+                                "dir": w.rec["dir"], "acc": acc,
+                                "step": {pl: w.rec[f"{pl}_step"] for pl in PLANES},
+                                "consts": {c: w.rec[c] for c in self.p.constant_formats}}
         # stepper
         accepted = bool(i_valid and i_ready)
         if accepted:
             self.walk = _Walk(self.p, record, self.x_max)
-        elif advance:
+        elif busy and r_free:
             if w.last:
                 w.busy = False
             else:
@@ -565,9 +600,7 @@ def run_cycle_model(p: RasterizerParams, records: dict, state: dict) -> tuple[di
         if valid:
             for k, v in frag.items():
                 out[k].append(v)
-        idle = sent == len(recs) and not model.active and (
-            model.walk is None or not model.walk.busy)
-        if idle:
+        if sent == len(recs) and not model.busy:
             break
         if model.clock(sent < len(recs), recs[sent] if sent < len(recs) else None, True):
             sent += 1

@@ -36,10 +36,10 @@ occupancy and fixed latency: one result per input, in order, none without one), 
 
 variable-rate stages, with rules of their own:
 
-* rasterizer (one record, many fragments): stall rule (2-induction); no fragment
-  without a record with rows taken since the unit was last idle; ``busy`` low means
-  no fragment and ``i.ready``; (long) x within [0, x_max] for every record (at narrow
-  and at the default widths).
+* rasterizer (one record, many fragments): stall rule (2-induction, with its copies
+  of the control state agreeing); no fragment without a record with rows taken since
+  the unit was last idle; ``busy`` low means no fragment and ``i.ready``; (long) x
+  within [0, x_max] for every record (at narrow and at the default widths).
 * lighting (one pixel per K clocks): (long) stall rule (2-induction); a reference of the
   documented schedule from the state ports alone (K = max(1, max over channels of the
   enabled lights plus the spot lights) in directphong mode, 1 in reflectance mode):
@@ -617,6 +617,34 @@ def rasterizer_flow(b: Bench) -> None:
     b.cover(_accepted(i) & r.busy & o.valid, "rasterizer: a record taken while emitting")
 
 
+class RasterizerCopies(wiring.Component):
+    """A rasterizer with one more output, ``copies_agree``: every copy of its control
+    state (``Rasterizer.control_copies``, one per group of registers it drives) holds
+    the value of the first (a bench sees only the ports of its design)."""
+
+    def __init__(self, inner):
+        self.inner, self.params, self.latency = inner, inner.params, inner.latency
+        members = dict(inner.signature.members)
+        members["copies_agree"] = wiring.Out(1)
+        super().__init__(members)
+
+    def elaborate(self, platform):
+        m = Module()
+        m.submodules.inner = r = self.inner
+        wiring.connect(m, wiring.flipped(self.i), r.i)
+        wiring.connect(m, r.o, wiring.flipped(self.o))
+        m.d.comb += [r.state.eq(self.state), self.busy.eq(r.busy)]
+        same = [c == copies[0] for copies in r.control_copies().values() for c in copies[1:]]
+        m.d.comb += self.copies_agree.eq(Cat(*same).all())
+        return m
+
+
+def rasterizer_copies_agree(b: Bench) -> None:
+    """The rasterizer's copies of its control state agree (``RasterizerCopies``): with
+    it, the stall rule is 2-inductive."""
+    b.check(b.dut.copies_agree, "rasterizer: the copies of the control state agree")
+
+
 def rasterizer_x_range(b: Bench) -> None:
     """Every fragment's x is within [0, x_max], for any record (spans are clamped)."""
     o = b.dut.o
@@ -841,8 +869,8 @@ STAGE_CHECKS: tuple[Check, ...] = (
     Check("depth_framebuffer.depth_test", "depth_framebuffer", (depth_test,), 8,
           make=lambda **kw: stage("depth_framebuffer", **kw), reset="low"),
     # the rasterizer: one record, many fragments
-    Check("rasterizer.stall_rule", "rasterizer", (stall_rule,), 6, induction=2,
-          make=lambda **kw: stage("rasterizer", **kw)),
+    Check("rasterizer.stall_rule", "rasterizer", (stall_rule, rasterizer_copies_agree), 6,
+          induction=2, make=lambda **kw: RasterizerCopies(stage("rasterizer", **kw))),
     Check("rasterizer.flow", "rasterizer", (rasterizer_flow,), 10,
           make=lambda **kw: stage("rasterizer", **kw)),
     Check("rasterizer.x_range_narrow", "rasterizer", (rasterizer_x_range,), 12,

@@ -99,7 +99,7 @@ def test_dda_walk_equals_closed_form():
 def test_cycle_model_equals_model_and_throughput():
     """Clock by clock (input always valid, output always ready): the same fragments as
     the closed form, and the documented throughput: one fragment per clock, plus at
-    most one clock per empty row and the 2-clock start."""
+    most one clock per empty row and the 3-clock start."""
     fs = random_screen_triangles(np.random.default_rng(7), 300, 40, 30, p=P)
     frags, clocks = run_cycle_model(P, fs.records, fs.state)
     assert same_fragments(frags, rasterizer_model(P, fs.records, fs.state))
@@ -263,7 +263,8 @@ def test_setup_rejects_narrow_params():
 
 def run_rtl_check(dut, records, state, *, seed=0, p_valid=0.75, p_ready=0.75):
     """Drive records (random i.valid, held until accepted) with a random o.ready, and
-    compare o.valid, i.ready and every fragment with RasterizerCycleModel each clock."""
+    compare o.valid, i.ready, busy and every fragment with RasterizerCycleModel each
+    clock."""
     p = dut.params
     recs = _record_list(p, records)
     words = [pack(dut.input_layout, records, k) for k in range(len(recs))]
@@ -276,7 +277,7 @@ def run_rtl_check(dut, records, state, *, seed=0, p_valid=0.75, p_ready=0.75):
         ctx.set(dut.state.x_max, state["x_max"])
         ip, op = dut.i.payload.as_value(), dut.o.payload.as_value()
         sent, holding = 0, False
-        while sent < len(recs) or model.active or (model.walk and model.walk.busy):
+        while sent < len(recs) or model.busy:
             assert res["cycles"] < limit, "no progress"
             if not holding and sent < len(recs) and rng.random() < p_valid:
                 holding = True
@@ -288,6 +289,7 @@ def run_rtl_check(dut, records, state, *, seed=0, p_valid=0.75, p_ready=0.75):
             where = f"clock {res['cycles']}"
             assert ctx.get(dut.i.ready) == want_ready, f"{where}: i.ready"
             assert ctx.get(dut.o.valid) == want_valid, f"{where}: o.valid"
+            assert ctx.get(dut.busy) == model.busy, f"{where}: busy"
             if want_valid:
                 got = unpack(dut.output_layout, ctx.get(op))
                 assert got == frag, f"{where}: fragment {got}, model {frag}"
