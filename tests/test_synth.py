@@ -591,3 +591,18 @@ def test_real_synthesis_of_arctan(tmp_path):
     for name in ("visaplus_arctan.v", "visaplus_arctan.json", "stat.json", "stat.txt",
                  "yosys.log", "pnr_speed8_seed1.json", "pnr_speed8_seed1.log"):
         assert (work / name).exists(), name
+
+
+@pytest.mark.parametrize("router", [None, "router2"])
+def test_run_nextpnr_passes_the_router(tmp_path, router):
+    """``--router`` reaches nextpnr's command line; without it nextpnr picks its own."""
+    fake = tmp_path / "nextpnr"
+    fake.write_text("#!/bin/sh\necho \"$@\" > args.txt\nexit 3\n")
+    fake.chmod(0o755)
+    run = synth.run_nextpnr(synth.Run("arctan", "pnr", 8, 1), str(fake), tmp_path, 200.0,
+                            router=router)
+    args = (tmp_path / "args.txt").read_text().split()
+    assert ("--router" in args) == (router is not None)
+    if router:
+        assert args[args.index("--router") + 1] == router
+    assert run.error and "nextpnr exited 3" in run.error
