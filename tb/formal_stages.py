@@ -875,18 +875,24 @@ STAGE_CHECKS: tuple[Check, ...] = (
           make=lambda **kw: stage("rasterizer", **kw)),
     Check("rasterizer.x_range_narrow", "rasterizer", (rasterizer_x_range,), 12,
           make=lambda **kw: stage("rasterizer", **kw), params=_RAST_NARROW, long=True,
-          note="10 CPU s"),
+          note="10 CPU s before the four-stage rasterizer (fdcc11e); since, no answer "
+               "in 16 min"),
     Check("rasterizer.x_range", "rasterizer", (rasterizer_x_range,), 10,
-          make=lambda **kw: stage("rasterizer", **kw), long=True, note="51 CPU s"),
+          make=lambda **kw: stage("rasterizer", **kw), long=True,
+          note="51 CPU s before the four-stage rasterizer (fdcc11e); not rerun since"),
     # lighting: one pixel per K clocks
-    Check("lighting.stall_rule", "lighting", (stall_rule,), 42, induction=2,
+    Check("lighting.stall_rule", "lighting", (stall_rule,), _stage_latency("lighting") + 2,
+          induction=2,
           make=lambda **kw: stage("lighting", **kw), long=True,
-          note="62 CPU s (the whole datapath in the induction)"),
+          note="48 s (the whole datapath in the induction)"),
     Check("lighting.issue", "lighting", (lighting_issue,), 12,
           smtbmc_args=CONTROL_ARGS, make=lambda **kw: stage("lighting", **kw)),
-    Check("lighting.schedule", "lighting", (lighting_schedule,), 48,
+    # deep enough for a pixel of up to 8 rounds to leave (L + K - 1 clocks)
+    Check("lighting.schedule", "lighting", (lighting_schedule,),
+          _stage_latency("lighting") + 8,
           smtbmc_args=CONTROL_ARGS, make=lambda **kw: stage("lighting", **kw), long=True,
-          note="112 CPU s (--unroll --noincr; 600 s without an answer incrementally)"),
+          note="211 s at depth 59 (--unroll --noincr; incrementally, 600 s without an "
+               "answer at depth 48)"),
     # the fragment stages of VisaPlusCore: a delay line and a FIFO for the side data
     Check("fragment.sideband_stall_rule", "fragment", (ready_rule, stall_rule), 13,
           induction=2, make=lambda **kw: _fragment_stage("reflect", **kw), design="reflect",
@@ -901,10 +907,12 @@ STAGE_CHECKS: tuple[Check, ...] = (
     Check("fragment.fifo_stall_rule", "fragment", (stall_rule,), ARCTAN_LATENCY + 8,
           make=_fifo_stage,
           cache=False, long=True, note="6 CPU s"),
-    Check("fragment.lighting_fifo", "fragment", (fifo_never_full,), 48,
+    # deep enough for the cover: as many fragments in flight as the stage has stages
+    Check("fragment.lighting_fifo", "fragment", (fifo_never_full,),
+          _stage_latency("lighting") + 8,
           make=lambda **kw: _fragment_stage("lighting", **kw), smtbmc_args=CONTROL_ARGS,
           cache=False, long=True,
-          note="with side_order too: no answer at clock 40 (the first result) in 15 min"),
+          note="with side_order too: no answer at the first result in 15 min"),
     # the whole pipeline
     Check("visaplus.valid_held", "visaplus",
           (top_valid_held(cover_inside=False, cover_out=False),), 2, induction=2,

@@ -72,3 +72,11 @@ def test_bigger_frame_on_verilator(case, tmp_path):
                       PipelineParams(x_bits=7, y_bits=7, texture_size=16, bump_size=16,
                                      cube_size=8))
     check_frame(fi, run_cocotb(fi, "verilator", build_root=tmp_path, log=lambda s: None))
+
+
+def test_lighting_side_fifo_holds_every_fragment_in_the_stage():
+    """The lighting stage's side FIFO must hold as many fragments as the stage can (one
+    per register stage), or it would hold the input back; the retiming lengthens it."""
+    from hdl.lighting import Lighting
+    from hdl.visaplus import LIGHTING_FIFO_DEPTH
+    assert LIGHTING_FIFO_DEPTH >= Lighting.latency == Lighting(light_channels=1).latency
