@@ -28,6 +28,11 @@ grade 8), which leaves too little of a 5 ns clock for anything after it.
 :func:`registered_rom` reads through the output register: its data comes two clocks
 after the address, as a memory read port followed by a fabric register would.
 
+A long delay line (the fragment fields a stage carries around its unit,
+``hdl/sideband.py``) costs a flip-flop per bit and clock; :func:`registered_delay`
+keeps it in block RAM instead, a ring of words behind a write and a read pointer that
+advance with the enable, and reads it through the output register as the ROM does.
+
 The units reach these through :meth:`hdl.pipeline.StallPipeline.mul` and
 :meth:`~hdl.pipeline.StallPipeline.rom`.
 """
@@ -55,11 +60,14 @@ from amaranth.lib.memory import Memory
 from model.formats import DSP_OPERAND_BITS
 
 __all__ = [
+    "DELAY_RAM_MIN_CYCLES",
     "DP16KD_SIM",
     "MULT18X18D_PARAMS",
     "MULT18X18D_SIM",
     "SIM_MODELS",
     "ECP5Primitives",
+    "delay_ram_words",
+    "registered_delay",
     "registered_mul",
     "registered_rom",
     "rom_layout",
@@ -324,6 +332,109 @@ def registered_rom(m, contents, addr, *, en, name: str, shape, platform=None,
     return result
 
 
+# --------------------------------------------------------------------------- delay line
+
+#: The fewest enabled clocks :func:`registered_delay` delays by: a word is read
+#: ``cycles - 2`` enabled clocks after it was written (the read takes two, the RAM's
+#: read register's and the output register's), so at two the port would read the word
+#: being written at that clock, which a DP16KD leaves undefined.
+DELAY_RAM_MIN_CYCLES = 3
+
+
+def delay_ram_words(cycles: int) -> int:
+    """Words of :func:`registered_delay`'s ring for a delay of ``cycles``: the power of
+    two at or above ``cycles - 1`` (the ``cycles - 2`` writes after a word, the last at
+    the clock it is read, must not come round to it)."""
+    return 1 << (cycles - 2).bit_length()
+
+
+def registered_delay(m, value, cycles: int, *, en, name: str, platform=None,
+                     domain: str = "sync") -> Signal:
+    """``value`` delayed by ``cycles`` enabled clocks, in block RAM.
+
+    Behaviour, whatever the platform: as ``cycles`` registers in a chain, each loading
+    the one before when ``en`` is high and all reset to 0 at power-up. The difference
+    is only after a reset in mid-run, where the chain would be cleared and the ring
+    keeps its words: for the first ``cycles`` enabled clocks after such a reset the
+    result is a stale word (the stall pipeline's valid bits are clear over exactly
+    those clocks, so nothing reads it). Built as a ring of
+    :func:`delay_ram_words` words: at an enabled clock ``value`` is written at the write
+    pointer and the word at the read pointer (``cycles - 2`` words behind it) is read
+    into the RAM's read register, and the word read the enabled clock before goes
+    into the output register, the returned signal (reset to 0 with the domain); both
+    pointers advance. ``cycles``: ``DELAY_RAM_MIN_CYCLES`` to 1025 (1024 words).
+
+    ECP5 (``use_primitives(platform)``): DP16KD block RAMs of 1024 x 18 (one per 18
+    bits of ``value``, named ``<name>_bram<k>``), port A writing (CEA = WEA = ``en``,
+    WRITEMODE "NORMAL"), port B reading through its output register (REGMODE "OUTREG",
+    CEB = OCEB = ``en``, RSTB = the domain's reset); the pointers are fabric registers.
+    Otherwise the behavioural twin: a ``Memory`` ``<name>_mem`` (its write port, and
+    a synchronous read port with ``en``) and a fabric register ``<name>``.
+    """
+    value = Value.cast(value)
+    width = len(value)
+    if not DELAY_RAM_MIN_CYCLES <= cycles <= BRAM_WORDS + 1:
+        raise ValueError(f"delay line {name}: {cycles} clocks; registered_delay takes "
+                         f"{DELAY_RAM_MIN_CYCLES} to {BRAM_WORDS + 1}")
+    if width == 0:
+        raise ValueError(f"delay line {name}: nothing to delay (0 bits)")
+    words = delay_ram_words(cycles)
+    bits = max(1, (words - 1).bit_length())
+    write_ptr = Signal(bits, name=f"{name}_wp")
+    read_ptr = Signal(bits, name=f"{name}_rp", init=(2 - cycles) % words)
+    with m.If(en):
+        m.d[domain] += [write_ptr.eq(write_ptr + 1), read_ptr.eq(read_ptr + 1)]
+    result = Signal(width, name=name)
+    if not use_primitives(platform):
+        mem = Memory(shape=unsigned(width), depth=words, init=[])
+        m.submodules[f"{name}_mem"] = mem
+        wr = mem.write_port(domain=domain)
+        rd = mem.read_port(domain=domain)
+        m.d.comb += [wr.addr.eq(write_ptr), wr.data.eq(value), wr.en.eq(en),
+                     rd.addr.eq(read_ptr), rd.en.eq(en)]
+        with m.If(en):
+            m.d[domain] += result.eq(rd.data)
+        return result
+
+    word_bits = (BRAM_WORDS - 1).bit_length()  # 10: ADx[13:4] in 18-bit mode
+    # ADA[1:0] are the write's byte enables in 18-bit mode (both bytes), ADx[3:2] unused
+    write_addr = Cat(Const(0b11, 2), Const(0, 2), write_ptr, Const(0, word_bits - bits))
+    read_addr = Cat(Const(0, 4), read_ptr, Const(0, word_bits - bits))
+    params = {
+        "p_DATA_WIDTH_A": BRAM_LANE, "p_DATA_WIDTH_B": BRAM_LANE,
+        "p_REGMODE_A": "NOREG", "p_REGMODE_B": "OUTREG",
+        "p_RESETMODE": "SYNC", "p_ASYNC_RESET_RELEASE": "SYNC",
+        "p_CSDECODE_A": "0b000", "p_CSDECODE_B": "0b000",
+        "p_WRITEMODE_A": "NORMAL", "p_WRITEMODE_B": "NORMAL", "p_GSR": "AUTO",
+    }
+    for k in range(BRAM_WORDS // 16):
+        params[f"p_INITVAL_{k:02X}"] = Const(0, 320)
+    out_bits = []
+    for j in range(0, width, BRAM_LANE):
+        lane = value[j:j + BRAM_LANE]
+        data = Signal(BRAM_LANE, name=f"{name}_bram{j // BRAM_LANE}_dob")
+        ports = {
+            "i_CLKA": ClockSignal(domain), "i_CEA": en, "i_OCEA": Const(0, 1),
+            "i_WEA": en, "i_RSTA": Const(0, 1),
+            "i_CLKB": ClockSignal(domain), "i_CEB": en, "i_OCEB": en,
+            "i_WEB": Const(0, 1), "i_RSTB": ResetSignal(domain, allow_reset_less=True),
+        }
+        for port in "AB":
+            for k in range(3):
+                ports[f"i_CS{port}{k}"] = Const(0, 1)
+        for k in range(14):
+            ports[f"i_ADA{k}"] = write_addr[k]
+            ports[f"i_ADB{k}"] = read_addr[k]
+        for k in range(BRAM_LANE):
+            ports[f"i_DIA{k}"] = lane[k] if k < len(lane) else Const(0, 1)
+            ports[f"i_DIB{k}"] = Const(0, 1)
+            ports[f"o_DOB{k}"] = data[k]
+        out_bits.append(data[:len(lane)])
+        m.submodules[f"{name}_bram{j // BRAM_LANE}"] = Instance("DP16KD", **params, **ports)
+    m.d.comb += result.eq(Cat(*out_bits))
+    return result
+
+
 #: A Verilog simulation model of the MULT18X18D configurations :func:`registered_mul`
 #: uses (Yosys ships the cell only as a black box). Written from Lattice's
 #: description of the sysDSP multiplier (TN1267): A and B are 18-bit operands,
@@ -422,15 +533,18 @@ endmodule
 """)
 
 
-#: A Verilog simulation model of the DP16KD configurations :func:`registered_rom` and
-#: Yosys's own read-only mapping use (Yosys ships the cell as a black box): 1024 x 18
-#: per port (DATA_WIDTH 18; the word address on AD[13:4]), contents from INITVAL_00 ..
-#: INITVAL_3F (16 words of 18 bits in 20-bit slots each, as Yosys's brams_map_16kd.v
-#: writes them), chip selects decoded to 0b000. At a rising clock with CE the addressed
-#: word goes to the port's output latch; with REGMODE "OUTREG" the output register
-#: takes the latch at a rising clock with OCE; RST (RESETMODE "SYNC") clears the output
-#: register (with "NOREG": the latch), over the clock enables. Writes are not modelled:
-#: a write enable stops the simulation.
+#: A Verilog simulation model of the DP16KD configurations :func:`registered_rom`,
+#: :func:`registered_delay` and Yosys's own read-only mapping use (Yosys ships the cell
+#: as a black box): 1024 x 18 per port (DATA_WIDTH 18; the word address on AD[13:4]),
+#: contents from INITVAL_00 .. INITVAL_3F (16 words of 18 bits in 20-bit slots each, as
+#: Yosys's brams_map_16kd.v writes them), chip selects decoded to 0b000. At a rising
+#: clock with CE the addressed word goes to the port's output latch; with REGMODE
+#: "OUTREG" the output register takes the latch at a rising clock with OCE; RST
+#: (RESETMODE "SYNC") clears the output register (with "NOREG": the latch), over the
+#: clock enables. Port A writes (CE and WE high, both byte enables AD[1:0] set,
+#: WRITEMODE "NORMAL": its own output latch keeps its word); anything else written,
+#: or a read on port B of the word port A writes at that clock (undefined on the
+#: device), stops the simulation.
 DP16KD_SIM = _verilog("""
 // DP16KD simulation model, read-only 18-bit ports (see hdl/ecp5.py DP16KD_SIM).
 module DP16KD(
@@ -475,12 +589,20 @@ module DP16KD(
   wire [9:0] wa = {@ADA13:4@};
   wire [9:0] wb = {@ADB13:4@};
   reg [17:0] la = 18'd0, lb = 18'd0, qa = 18'd0, qb = 18'd0;
+  wire [17:0] dia = {@DIA17:0@};
   always @(posedge CLKA) begin
     if (CEA && WEA) begin
-      $display("DP16KD model: writes are not modelled");
-      $finish(1);
-    end
-    if (RSTA && REGMODE_A == "NOREG") la <= 18'd0;
+      if ({ADA1, ADA0} != 2'b11 || WRITEMODE_A != "NORMAL") begin
+        $display("DP16KD model: a write with byte enables or WRITEMODE_A %s is not modelled",
+                 WRITEMODE_A);
+        $finish(1);
+      end
+      if (CEB && !WEB && wa == wb) begin
+        $display("DP16KD model: reading the word written is not modelled (undefined)");
+        $finish(1);
+      end
+      mem[wa] <= dia;  // NORMAL: port A's output keeps the word it had
+    end else if (RSTA && REGMODE_A == "NOREG") la <= 18'd0;
     else if (CEA) la <= mem[wa];
     if (RSTA) qa <= 18'd0;
     else if (OCEA) qa <= la;

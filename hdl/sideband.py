@@ -5,13 +5,26 @@ high (``i.ready`` is its enable), so a shift register of the same depth, advance
 the same signal, keeps side data aligned with the unit's results at no cost in
 handshakes. ``Sideband`` wraps a unit so that a pixel-pipeline stage can pass the
 fragment fields it does not use straight through.
+
+A stage carries 50 to 320 bits of such fields for up to 31 clocks, which as
+registers took more flip-flops than the datapaths (37,931 in the whole pipeline at
+the default widths). From ``RAM_MIN_LATENCY`` clocks on the delay line is
+:func:`hdl.ecp5.registered_delay` instead: the same values on every enabled clock
+from power-up, in one DP16KD per 18 bits on ECP5.
 """
 
 from amaranth.hdl import Module, Signal
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
-__all__ = ["Sideband"]
+from hdl.ecp5 import DELAY_RAM_MIN_CYCLES, registered_delay
+
+__all__ = ["RAM_MIN_LATENCY", "Sideband"]
+
+#: The unit latency from which ``Sideband`` keeps its side data in block RAM: below
+#: it a DP16KD per 18 bits would save fewer than 144 flip-flops.
+RAM_MIN_LATENCY = 8
+assert RAM_MIN_LATENCY >= DELAY_RAM_MIN_CYCLES
 
 
 class Sideband(wiring.Component):
@@ -24,6 +37,11 @@ class Sideband(wiring.Component):
         rule (``i.ready`` is its pipeline enable).
     side_shape : shape-like
         Shape of the side data.
+    ram : bool, optional
+        Carry it in :func:`hdl.ecp5.registered_delay` (block RAM) rather than a chain
+        of registers; default: from a latency of ``RAM_MIN_LATENCY``. The side data
+        leaving is the same at every clock from power-up either way; after a reset
+        in mid-run the RAM's is stale while the valid bits are clear.
 
     Members
     -------
@@ -33,9 +51,13 @@ class Sideband(wiring.Component):
     Latency and throughput are the unit's.
     """
 
-    def __init__(self, unit, side_shape):
+    def __init__(self, unit, side_shape, *, ram=None):
         self.unit = unit
         self.latency = unit.latency
+        self.ram = self.latency >= RAM_MIN_LATENCY if ram is None else ram
+        if self.ram and self.latency < DELAY_RAM_MIN_CYCLES:
+            raise ValueError(f"a side RAM delays by at least {DELAY_RAM_MIN_CYCLES} clocks, "
+                             f"not {self.latency}")
         in_shape = unit.i.payload.shape()
         out_shape = unit.o.payload.shape()
         super().__init__({
@@ -57,10 +79,14 @@ class Sideband(wiring.Component):
             unit.o.ready.eq(self.o.ready),
         ]
         side = self.i.payload.side
-        for k in range(self.latency):
-            stage = Signal.like(side, name=f"side_d{k + 1}")
-            with m.If(unit.i.ready):
-                m.d.sync += stage.eq(side)
-            side = stage
+        if self.ram:
+            side = registered_delay(m, side, self.latency, en=unit.i.ready, name="side_ram",
+                                    platform=platform)
+        else:
+            for k in range(self.latency):
+                stage = Signal.like(side, name=f"side_d{k + 1}")
+                with m.If(unit.i.ready):
+                    m.d.sync += stage.eq(side)
+                side = stage
         m.d.comb += self.o.payload.side.eq(side)
         return m

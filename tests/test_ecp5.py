@@ -38,10 +38,13 @@ from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from hdl.ecp5 import (
+    DELAY_RAM_MIN_CYCLES,
     DP16KD_SIM,
     MULT18X18D_PARAMS,
     MULT18X18D_SIM,
     ECP5Primitives,
+    delay_ram_words,
+    registered_delay,
     registered_mul,
     registered_rom,
     rom_layout,
@@ -94,6 +97,25 @@ class MulRomUnit(wiring.Component):
             out["rom_a"] = pipe.rom(ROM_A, x.addr[:9], name="rom_a", shape=unsigned(33))
             out["rom_b"] = pipe.rom(ROM_B, x.addr, name="rom_b", shape=unsigned(20))
         m.d.comb += [self.o.payload[k].eq(v) for k, v in out.items()]
+        return m
+
+
+class DelayUnit(wiring.Component):
+    """A stall pipeline whose result is its input ``latency`` enabled clocks later,
+    through ``registered_delay``."""
+
+    def __init__(self, latency: int, width: int):
+        self.latency = latency
+        self.input_layout = data.StructLayout({"x": unsigned(width)})
+        self.output_layout = data.StructLayout({"y": unsigned(width)})
+        super().__init__({"i": In(stream.Signature(self.input_layout)),
+                          "o": Out(stream.Signature(self.output_layout))})
+
+    def elaborate(self, platform):
+        m = Module()
+        pipe = StallPipeline(m, self.i, self.o, self.latency, platform=platform)
+        m.d.comb += self.o.payload.y.eq(registered_delay(
+            m, self.i.payload.x, self.latency, en=pipe.en, name="delay", platform=platform))
         return m
 
 
@@ -233,6 +255,23 @@ def test_registered_rom_refuses(contents, addr, platform, message):
                        platform=platform)
 
 
+@pytest.mark.parametrize(("cycles", "width", "platform", "message"), [
+    (DELAY_RAM_MIN_CYCLES - 1, 8, None, "2 clocks; registered_delay takes 3 to 1025"),
+    (1026, 8, ECP5Primitives(), "takes 3 to 1025"),
+    (8, 0, None, "nothing to delay"),
+])
+def test_registered_delay_refuses(cycles, width, platform, message):
+    with pytest.raises(ValueError, match=message):
+        registered_delay(Module(), Signal(width), cycles, en=Signal(), name="d",
+                         platform=platform)
+
+
+def test_delay_ram_words():
+    # the fewest power-of-two words that a word is not overwritten before it is read
+    assert [delay_ram_words(c) for c in (3, 4, 5, 6, 17, 18, 31, 33, 34, 1025)] == \
+        [2, 4, 4, 8, 16, 32, 32, 32, 64, 1024]
+
+
 def test_sim_models_written(tmp_path):
     path = write_sim_models(tmp_path)
     text = path.read_text()
@@ -249,6 +288,49 @@ def test_twins_in_amaranth_sim():
     x = mul_rom_inputs(rng, 3000)
     res = run_cycle_check(MulRomUnit(), x, mul_rom_model(x), seed=6)
     assert res.transfers_out == len(x["a"]) and res.stalled_cycles > 100
+
+
+@pytest.mark.parametrize("cycles", [3, 4, 5, 17, 18, 31, 33, 64])
+def test_registered_delay_is_a_chain_of_registers(cycles):
+    """At every clock from power-up, enabled or not, the twin's result is what a chain
+    of ``cycles`` enabled registers would give (zeros before it fills)."""
+    from amaranth.sim import Simulator
+    m = Module()
+    en, x = Signal(), Signal(13)
+    y = registered_delay(m, x, cycles, en=en, name="d")
+    rng = np.random.default_rng(cycles)
+    n = 6 * cycles + 100
+    enables = rng.random(n) < 0.7
+    values = rng.integers(0, 1 << 13, n)
+    got = []
+
+    async def bench(ctx):
+        for k in range(n):
+            ctx.set(en, int(enables[k]))
+            ctx.set(x, int(values[k]))
+            got.append(ctx.get(y))
+            await ctx.tick()
+
+    sim = Simulator(m)
+    sim.add_clock(1e-6)
+    sim.add_testbench(bench)
+    sim.run()
+    chain, want = [0] * cycles, []
+    for k in range(n):
+        want.append(chain[-1])
+        if enables[k]:
+            chain = [int(values[k]), *chain[:-1]]
+    bad = [k for k in range(n) if got[k] != want[k]]
+    assert not bad, f"{cycles} clocks: differs from the chain at clocks {bad[:5]}"
+    assert any(want[:cycles]) is False and any(want)
+
+
+@pytest.mark.parametrize(("cycles", "width"), [(3, 18), (31, 40), (1025, 5)])
+def test_delay_unit_in_amaranth_sim(cycles, width):
+    rng = np.random.default_rng(cycles)
+    x = {"x": rng.integers(0, 1 << width, 3 * cycles + 500)}
+    res = run_cycle_check(DelayUnit(cycles, width), x, {"y": x["x"]}, seed=cycles)
+    assert res.transfers_out == len(x["x"]) and res.stalled_cycles > 50
 
 
 # --------------------------------------------------------------------------- netlists
@@ -409,6 +491,24 @@ def test_netlist_of_the_test_unit(tmp_path, primitives):
         want = {k: v for k, v in want.items() if not k.startswith("rom")}
     res = simulate_netlist(netlist, "mulrom", dut.input_layout, dut.output_layout, x,
                            want, dut.latency, seed=8)
+    assert res["stalled"] > 50
+
+
+@pytest.mark.parametrize(("cycles", "width"), [(3, 18), (31, 40)])
+def test_netlist_of_a_delay_line(tmp_path, cycles, width):
+    """registered_delay as DP16KDs (one per 18 bits, the last one partly used): the
+    netlist under Icarus, every clock against the stall model, the model's collision
+    check armed (a read of the word being written stops it)."""
+    dut = DelayUnit(cycles, width)
+    netlist, cells = synthesise(dut, "delay", tmp_path)
+    assert cells["DP16KD"] == -(-width // 18)
+    # the fabric keeps the two pointers and the valid bits
+    pointer_bits = (delay_ram_words(cycles) - 1).bit_length()
+    assert cells.get("TRELLIS_FF", 0) <= 2 * pointer_bits + cycles
+    rng = np.random.default_rng(cycles)
+    x = {"x": rng.integers(0, 1 << width, 600)}
+    res = simulate_netlist(netlist, "delay", dut.input_layout, dut.output_layout, x,
+                           {"y": x["x"]}, dut.latency, seed=cycles + 1)
     assert res["stalled"] > 50
 
 
