@@ -9,15 +9,14 @@ rule is modelled cycle by cycle in ``model/pipeline.py``.
 therefore has one ready path through all of them. That is cheap and exact at unit
 level; the pixel pipeline decides where to cut the path with skid buffers.
 
-Multiplies: ``dsp_mul`` is the plain product (Yosys maps it to a MULT18X18D used
-combinationally, with its registers in the fabric); ``product`` is ``dsp_mul`` or, for
-an operand of at most ``FABRIC_MUL_BITS`` bits, shift-and-add logic; ``pipe.mul`` is a
-product with its operands and its result registered, which on ECP5 becomes one
-MULT18X18D holding both registers (``hdl/ecp5.py``) when the pipeline is built with the
-unit's ``platform``.
-``pipe.product`` is a product that takes a fixed number of clocks with at most one
-carry chain in each: ``pipe.mul`` (then delay registers) for a MULT18X18D, or the
-shift-and-add sum as a tree of two-operand adders with a register after each level.
+Multiplies: ``pipe.mul`` is a product with its operands and its result registered,
+which on ECP5 becomes one MULT18X18D holding both registers (``hdl/ecp5.py``) when the
+pipeline is built with the unit's ``platform``; it refuses an operand wider than 18
+bits. ``pipe.product`` is a product that takes a fixed number of clocks with at most
+one carry chain in each: ``pipe.mul`` (then delay registers) for a MULT18X18D, or, for
+an operand of at most ``FABRIC_MUL_BITS`` bits, the shift-and-add sum as a tree of
+two-operand adders with a register after each level. (Yosys maps a plain ``a * b`` to
+a MULT18X18D used combinationally, its registers in the fabric, even a 5 x 9 one.)
 Tables: ``pipe.rom`` reads a ROM through a register (on ECP5 the DP16KD's own).
 """
 
@@ -25,10 +24,9 @@ from amaranth.hdl import Cat, Mux, Signal, Value, ValueCastable
 from amaranth.utils import ceil_log2
 
 from hdl.ecp5 import registered_mul, registered_rom
-from model.formats import DSP_OPERAND_BITS, FABRIC_MUL_BITS
+from model.formats import FABRIC_MUL_BITS
 
-__all__ = ["StallPipeline", "dsp_mul", "fabric_mul", "fabric_tree_levels", "product",
-           "product_stages", "uses_dsp_block"]
+__all__ = ["StallPipeline", "fabric_tree_levels", "product_stages", "uses_dsp_block"]
 
 
 class StallPipeline:
@@ -80,10 +78,10 @@ class StallPipeline:
         return value
 
     def mul(self, a, b, *, name: str, shape=None) -> Signal:
-        """``reg(dsp_mul(reg(a), reg(b)))``: the product two enabled clocks after ``a``, ``b``.
+        """``reg(reg(a) * reg(b))``: the product two enabled clocks after ``a``, ``b``.
 
         So where a unit had operand registers ``x = reg(u)``, ``y = reg(v)`` and
-        ``reg(dsp_mul(x, y))``, it writes ``mul(u, v)``: the same latency and cycle
+        ``reg(x * y)``, it writes ``mul(u, v)``: the same latency and cycle
         behaviour, and on ECP5 the two operand registers become the DSP's input
         registers and the product register its output register
         (:func:`hdl.ecp5.registered_mul`). ``x`` and ``y`` may stay as well where other
@@ -97,7 +95,7 @@ class StallPipeline:
         """``a * b``, registered ``stages`` enabled clocks after ``a`` and ``b``, with at
         most one carry chain between two registers.
 
-        Where :func:`product` would use a MULT18X18D, this is :meth:`mul` (two clocks,
+        Where :func:`uses_dsp_block` says a MULT18X18D, this is :meth:`mul` (two clocks,
         the DSP's own registers) followed by ``stages - 2`` delay registers. Otherwise
         the partial products ``a b_k 2**k`` (one per bit of the narrower operand; a
         signed operand's top bit weighs ``-2**(n-1)``) are summed as a tree of
@@ -182,59 +180,6 @@ def product_stages(a_bits: int, b_bits: int) -> int:
 
 
 def uses_dsp_block(a_bits: int, b_bits: int) -> bool:
-    """Whether :func:`product` of operands this wide is a MULT18X18D (else the fabric)."""
+    """Whether :meth:`StallPipeline.product` of operands this wide is a MULT18X18D (else
+    an adder tree in the fabric)."""
     return min(a_bits, b_bits) > FABRIC_MUL_BITS
-
-
-def dsp_mul(a, b):
-    """``a * b``, refusing at elaboration any operand wider than one MULT18X18D takes."""
-    a, b = Value.cast(a), Value.cast(b)
-    for operand in (a, b):
-        if len(operand) > DSP_OPERAND_BITS:
-            raise ValueError(
-                f"multiplier operand of {len(operand)} bits exceeds the "
-                f"{DSP_OPERAND_BITS}-bit DSP limit; split it or narrow the format")
-    return a * b
-
-
-def product(m, a, b, *, name: str) -> Value:
-    """``a * b``: :func:`dsp_mul`, or :func:`fabric_mul` when an operand has at most
-    ``FABRIC_MUL_BITS`` bits (Yosys's synth_ecp5 would give even a 5 x 9 product a
-    whole MULT18X18D). The same value either way."""
-    a, b = Value.cast(a), Value.cast(b)
-    if uses_dsp_block(len(a), len(b)):
-        return dsp_mul(a, b)
-    return fabric_mul(m, a, b, name=name)
-
-
-def fabric_mul(m, a, b, *, name: str) -> Value:
-    """``a * b`` as a chain of additions of partial products, one per bit of the
-    narrower operand, combinational in module ``m``.
-
-    Each partial sum is a signal marked ``keep``: without it Yosys gathers the chain
-    into one multi-operand sum and maps that to full adders in LUTs (a 9 x 5 and a
-    14 x 5 product took 465 LUT4, 17 CCU2C and 189 PFUMX that way, and 117 LUT4 and 52
-    CCU2C as chains of two-operand adders: Yosys synth_ecp5, measured ad hoc). A signed
-    operand's top bit weighs -2**(n-1): its partial product is subtracted. The result
-    has the shape of ``a * b``, which holds it exactly."""
-    a, b = Value.cast(a), Value.cast(b)
-    shape = (a * b).shape()
-    if len(a) < len(b):
-        a, b = b, a
-    n = len(b)
-    total = None
-    for k in range(n):
-        term = Mux(b[k], a, 0) << k
-        negative = b.shape().signed and k == n - 1
-        if total is None:
-            total = -term if negative else term
-            continue
-        partial = Signal(shape, name=f"{name}_pp{k}", attrs={"keep": 1})
-        # a partial sum is a times a value in b's range, so it fits the product's shape
-        m.d.comb += partial.eq(total - term if negative else total + term)
-        total = partial
-    if n == 1:
-        partial = Signal(shape, name=f"{name}_pp0")
-        m.d.comb += partial.eq(total)
-        total = partial
-    return total

@@ -65,7 +65,7 @@ PLANE_FRAG_BITS = 32
 #: Widest multiplier operand that fits one ECP5 MULT18X18D.
 DSP_OPERAND_BITS = 18
 #: A product whose narrower operand has at most this many bits is built from LUTs and
-#: carry chains (``hdl.pipeline.dsp_mul``), not a MULT18X18D: such a product uses a
+#: carry chains (``hdl.pipeline.StallPipeline.product``), not a MULT18X18D: such a product uses a
 #: small corner of the block's 18 x 18, and the whole pipeline has more products than
 #: the LFE5U-85F has blocks (issue 5). Seven bits: the bilinear weights of the 256 x 256
 #: texture and bump maps (5 bits) and blend's 7 x 8 limb products.

@@ -334,22 +334,15 @@ def test_cycle_model_rejects():
 # RTL
 
 def _count_multipliers(monkeypatch, dut):
-    """Products written as ``dsp_mul`` and as ``pipe.mul`` (``registered_mul``)."""
+    """Products written as ``pipe.mul`` (``registered_mul``), the only way a unit builds
+    a MULT18X18D (``pipe.product`` of wide operands goes through it)."""
     count = [0]
-    real = hdl.pipeline.dsp_mul
     real_registered = hdl.pipeline.registered_mul
-
-    def counting(a, b):
-        count[0] += 1
-        return real(a, b)
 
     def counting_registered(*args, **kwargs):
         count[0] += 1
         return real_registered(*args, **kwargs)
 
-    for mod in (hdl.lighting, hdl.normalize, hdl.phong, hdl.reciprocal):
-        if hasattr(mod, "dsp_mul"):
-            monkeypatch.setattr(mod, "dsp_mul", counting)
     monkeypatch.setattr(hdl.pipeline, "registered_mul", counting_registered)
     Fragment.get(dut, None)
     return count[0]
