@@ -3,6 +3,7 @@
 from amaranth.hdl import Array, Cat, Const, Module, Mux, Signal, Value, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
+from amaranth.utils import ceil_log2
 
 from hdl.formats import round_shift, saturate
 from hdl.normalize import NORMALIZE_LATENCY, normalize_stages
@@ -23,6 +24,7 @@ from model.lighting import (
     OPERAND,
     OUTPUT_FIELDS,
     Q_FORMAT,
+    STATE_SETTLE,
     LightingParams,
 )
 
@@ -124,7 +126,11 @@ class Lighting(wiring.Component):
     global_ambient : ``In(ArrayLayout(unsigned(12), 3))``
     mode : ``In(1)``, 0 directphong, 1 reflectance.
         The per-frame state (``model.lighting.state_records`` gives the port values of a
-        state dict). It must not change while fragments are in the stage.
+        state dict). It must not change while fragments are in the stage, and must be
+        in place STATE_SETTLE = 6 clocks before the next fragment arrives: the schedule
+        is derived from it through that many registers (in ``VisaPlusCore`` a fragment
+        reaches this stage at least 150 clocks after its triangle's record). In
+        the first STATE_SETTLE clocks after reset ``i.ready`` is low.
 
     Schedule. Light record l belongs to channel l mod C. In each clock ("round") every
     channel works on one slot: an enabled light takes one slot, a spot light two
@@ -206,44 +212,71 @@ class Lighting(wiring.Component):
         def carry(value, stage, name):
             return _Carry(pipe, value, stage, name)
 
-        # ---- schedule: per channel, the active slots and their ranks (state only)
+        # ---- schedule: per channel, the active slots and their ranks, from the state
+        # alone, through STATE_SETTLE register stages that load at every clock (the
+        # state's fan-in kept out of the issue stage's paths): the slots' active bits;
+        # their ranks, a prefix sum over the channel's slots of log2(slots) levels
+        # (Hillis-Steele: level j adds the sum 2**j slots back), one adder a level;
+        # K, the largest count, as a tree of log2(C) levels of compares; K - 1
         lights, mats = self.lights, self.materials
         directphong = self.mode == 0
         slots = []  # per channel: list of (active, rank, t, spot phase)
         counts = []
+        cnt_shape = unsigned(p.max_rounds.bit_length())
         for c in range(C):
-            rank = Const(0, range(p.max_rounds + 1))
-            chan = []
+            acts, where = [], []
             for t in range(p.lights_per_channel):
                 light = lights[c + C * t]
                 for spot_phase in (1, 0):
                     act = Signal(name=f"act{c}_{t}_{spot_phase}")
                     cond = light.enabled & directphong
-                    m.d.comb += act.eq(cond & light.spot if spot_phase else cond)
-                    r = Signal(range(p.max_rounds + 1), name=f"rank{c}_{t}_{spot_phase}")
-                    m.d.comb += r.eq(rank)
-                    chan.append((act, r, t, spot_phase))
-                    rank = r + act
-            cnt = Signal(range(p.max_rounds + 1), name=f"count{c}")
-            m.d.comb += cnt.eq(rank)
+                    m.d.sync += act.eq(cond & light.spot if spot_phase else cond)
+                    acts.append(act)
+                    where.append((t, spot_phase))
+            prefix = [Value.cast(a) for a in acts]  # inclusive sums
+            step = 1
+            while step < len(acts):
+                level = []
+                for k, v in enumerate(prefix):
+                    r = Signal(cnt_shape, name=f"psum{c}_{k}_{step}")
+                    m.d.sync += r.eq(v + prefix[k - step] if k >= step else v)
+                    level.append(r)
+                prefix, step = level, 2 * step
+            if step == 1:  # one slot: its sum is its bit, a level of its own
+                r = Signal(cnt_shape, name=f"psum{c}_0_1")
+                m.d.sync += r.eq(prefix[0])
+                prefix = [r]
+            chan = []
+            for k, (act, (t, spot_phase)) in enumerate(zip(acts, where, strict=True)):
+                rank = prefix[k - 1] if k else Const(0, cnt_shape)
+                chan.append((act, rank, t, spot_phase))
             slots.append(chan)
-            counts.append(cnt)
-        # K = max(1, max_c count_c), a chain of compares
-        rounds = Signal(range(1, p.max_rounds + 1), name="rounds")
-        k_max = Const(1, range(1, p.max_rounds + 1))
-        for c, cnt in enumerate(counts):
-            nxt = Signal(range(p.max_rounds + 1), name=f"kmax{c}")
-            m.d.comb += nxt.eq(Mux(cnt > k_max, cnt, k_max))
-            k_max = nxt
-        m.d.comb += rounds.eq(k_max)
+            counts.append(prefix[-1])
+        # K - 1 = max(1, max_c count_c) - 1: a tree of compares, a register a level
+        while len(counts) > 1:
+            level = []
+            for j in range(0, len(counts), 2):
+                a, b = counts[j], counts[j + 1]
+                r = Signal(cnt_shape, name=f"kmax{len(counts)}_{j // 2}")
+                m.d.sync += r.eq(Mux(a > b, a, b))
+                level.append(r)
+            counts = level
+        rounds_m1 = Signal(range(p.max_rounds), name="rounds_m1")
+        m.d.sync += rounds_m1.eq(Mux(counts[0] == 0, 0, counts[0] - 1))
+        levels = 2 + ceil_log2(p.max_rounds) + ceil_log2(C)
+        assert levels == STATE_SETTLE, (levels, STATE_SETTLE)
+        # no pixel before those registers hold the state's schedule
+        settling = Signal(STATE_SETTLE, name="settling")
+        m.d.sync += settling.eq(Cat(Const(1, 1), settling[:-1]))
+        settled = settling[-1]
 
         # ---- 1: issue. The pixel stays in stage 1 for K enabled clocks.
         pay1 = Signal(self.input_layout, name="pay1")
         round1 = Signal(range(p.max_rounds), name="round1")
-        last1 = round1 == rounds - 1
+        last1 = round1 == rounds_m1
         repeat = pipe.valid[0] & ~last1
-        m.d.comb += [pi.valid.eq(repeat | self.i.valid),
-                     self.i.ready.eq(pipe.en & ~repeat)]
+        m.d.comb += [pi.valid.eq(repeat | (self.i.valid & settled)),
+                     self.i.ready.eq(pipe.en & ~repeat & settled)]
         with m.If(pipe.en):
             m.d.sync += round1.eq(Mux(repeat, round1 + 1, 0))
             with m.If(~repeat):

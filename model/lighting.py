@@ -107,6 +107,10 @@ enabled light takes one slot of its channel, a spot light two (one for its spot 
 one for the rest: the paper's "four spot lights or eight local lights" per pass). A
 pixel takes K = max(1, max over channels of its slots) clocks ("rounds"); K = 1 in
 reflectance mode. :func:`lighting_state` orders the lights to balance the channels.
+The schedule (which slot runs in which round, and K) is derived from the state ports
+through STATE_SETTLE register stages, so the stage takes no pixel in the first
+STATE_SETTLE clocks after reset, and the state must be in place STATE_SETTLE clocks
+before a pixel arrives.
 """
 
 from __future__ import annotations
@@ -149,6 +153,7 @@ __all__ = [
     "MODES",
     "OUTPUT_FIELDS",
     "Q_FORMAT",
+    "STATE_SETTLE",
     "LightingCycleModel",
     "LightingParams",
     "accuracy",
@@ -807,6 +812,14 @@ def lighting_reference(p: LightingParams, inputs: dict, state: dict) -> dict:
 # ---------------------------------------------------------------------------------------
 # Cycle model
 
+#: Register stages from the state ports to the schedule (``hdl/lighting.py``: the
+#: enabled and spot bits of every slot, their ranks as a prefix sum of log2(16) levels
+#: over a channel's slots, the largest count as a tree of log2(C) levels, K - 1), so 6
+#: at every C: the clocks after reset in which the stage takes no pixel, and the clocks
+#: the state must be in place before a pixel arrives.
+STATE_SETTLE = 2 + (2 * LIGHTS - 1).bit_length()
+
+
 class LightingCycleModel:
     """Predicts the stream outputs of the lighting stage, clock by clock.
 
@@ -814,22 +827,29 @@ class LightingCycleModel:
     whose first stage issues each accepted pixel ``rounds`` times, on consecutive enabled
     clocks: while the pixel in stage 1 has rounds left, ``i.ready`` is low and the next
     round enters instead of a new pixel. Only a pixel's last round is an output, so
-    ``o.valid`` is high when the last stage holds a last round. With ``rounds`` = 1 this
-    is exactly ``model.pipeline.StallPipelineModel``. Slots hold (token, round) or None.
+    ``o.valid`` is high when the last stage holds a last round. ``i.ready`` is also low
+    in the first ``settle`` clocks after reset (enabled or not; the hardware's
+    STATE_SETTLE, while its schedule registers take in the state). With ``rounds`` = 1
+    and ``settle`` = 0 this is exactly ``model.pipeline.StallPipelineModel``. Slots hold
+    (token, round) or None.
     """
 
-    def __init__(self, latency: int, rounds: int):
+    def __init__(self, latency: int, rounds: int, settle: int = STATE_SETTLE):
         for name, value in (("latency", latency), ("rounds", rounds)):
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a positive int, not {value!r}")
+        if not isinstance(settle, int) or settle < 0:
+            raise ValueError(f"settle must be an int >= 0, not {settle!r}")
         self.latency = latency
         self.rounds = rounds
+        self.settle = settle
         self.slots: list = [None] * latency
 
     def busy(self) -> bool:
-        """Stage 1 holds a pixel with rounds left (so ``i.ready`` is low)."""
+        """Stage 1 holds a pixel with rounds left, or the schedule is still settling
+        (so ``i.ready`` is low)."""
         head = self.slots[0]
-        return head is not None and head[1] < self.rounds - 1
+        return self.settle > 0 or (head is not None and head[1] < self.rounds - 1)
 
     def outputs(self, out_ready: bool) -> tuple[bool, object, bool]:
         """(o.valid, token at the output, i.ready) during the current clock."""
@@ -842,6 +862,11 @@ class LightingCycleModel:
         """Advance one clock edge; returns whether the input was accepted."""
         out_valid = self.slots[-1] is not None and self.slots[-1][1] == self.rounds - 1
         en = (not out_valid) or bool(out_ready)
+        if self.settle > 0:
+            self.settle -= 1
+            if en:
+                self.slots = [None, *self.slots[:-1]]
+            return False
         if not en:
             return False
         if self.busy():

@@ -84,6 +84,7 @@ from amaranth.hdl import Cat, Const, Module, Mux, Shape, Signal, Value, signed, 
 from amaranth.lib import data, wiring
 
 from hdl.arctan import ARCTAN_LATENCY
+from model.lighting import STATE_SETTLE as _LIGHTING_SETTLE
 from tb.formal import (
     CONTROL_ARGS,
     Bench,
@@ -680,15 +681,20 @@ def _lighting_rounds(b: Bench, dut) -> Signal:
 
 
 class _Schedule:
-    """The lighting stage's reference schedule (see the module text): a stage-1
-    register that holds each pixel for K enabled clocks, then a delay line of L - 1
-    stages of "last round" bits, all on the enable ``~o.valid | o.ready``."""
+    """The lighting stage's reference schedule (see the module text): no pixel in the
+    first STATE_SETTLE clocks after reset; a stage-1 register that holds each pixel for
+    K enabled clocks, then a delay line of L - 1 stages of "last round" bits, all on the
+    enable ``~o.valid | o.ready``."""
 
     def __init__(self, b: Bench, dut):
         m, L = b.m, dut.latency
         i, o = dut.i, dut.o
         self.rounds = k = _lighting_rounds(b, dut)
         self.en = en = ~o.valid | o.ready
+        clocks = Signal(range(_LIGHTING_SETTLE + 1), name="ref_clocks")
+        self.settled = settled = clocks == _LIGHTING_SETTLE
+        with m.If(~settled):
+            m.d.sync += clocks.eq(clocks + 1)
         v1 = Signal(name="ref_v1")
         r1 = Signal(range(dut.params.max_rounds), name="ref_round1")
         repeat = v1 & (r1 != k - 1)
@@ -696,8 +702,8 @@ class _Schedule:
             with m.If(repeat):
                 m.d.sync += r1.eq(r1 + 1)
             with m.Else():
-                m.d.sync += [v1.eq(i.valid), r1.eq(0)]
-        self.ready = en & ~repeat
+                m.d.sync += [v1.eq(i.valid & settled), r1.eq(0)]
+        self.ready = en & ~repeat & settled
         self.out = b.delay_line(v1 & (r1 == k - 1), en, L - 1, name="ref_out")[-1]
 
 
@@ -885,11 +891,12 @@ STAGE_CHECKS: tuple[Check, ...] = (
           induction=2,
           make=lambda **kw: stage("lighting", **kw), long=True,
           note="48 s (the whole datapath in the induction)"),
-    Check("lighting.issue", "lighting", (lighting_issue,), 12,
+    # (the schedule takes its first pixel STATE_SETTLE clocks after reset)
+    Check("lighting.issue", "lighting", (lighting_issue,), 12 + _LIGHTING_SETTLE,
           smtbmc_args=CONTROL_ARGS, make=lambda **kw: stage("lighting", **kw)),
     # deep enough for a pixel of up to 8 rounds to leave (L + K - 1 clocks)
     Check("lighting.schedule", "lighting", (lighting_schedule,),
-          _stage_latency("lighting") + 8,
+          _stage_latency("lighting") + 8 + _LIGHTING_SETTLE,
           smtbmc_args=CONTROL_ARGS, make=lambda **kw: stage("lighting", **kw), long=True,
           note="211 s at depth 59 (--unroll --noincr; incrementally, 600 s without an "
                "answer at depth 48)"),
@@ -909,7 +916,7 @@ STAGE_CHECKS: tuple[Check, ...] = (
           cache=False, long=True, note="6 CPU s"),
     # deep enough for the cover: as many fragments in flight as the stage has stages
     Check("fragment.lighting_fifo", "fragment", (fifo_never_full,),
-          _stage_latency("lighting") + 8,
+          _stage_latency("lighting") + 8 + _LIGHTING_SETTLE,
           make=lambda **kw: _fragment_stage("lighting", **kw), smtbmc_args=CONTROL_ARGS,
           cache=False, long=True,
           note="with side_order too: no answer at the first result in 15 min"),

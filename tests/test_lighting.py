@@ -16,6 +16,7 @@ from model.lighting import (
     INPUT_FIELDS,
     LIGHTS,
     OUTPUT_FIELDS,
+    STATE_SETTLE,
     LightingCycleModel,
     LightingParams,
     accuracy,
@@ -290,7 +291,7 @@ def test_model_rejects_out_of_range_input():
 
 def test_cycle_model_one_round_is_the_stall_pipeline():
     rng = np.random.default_rng(0)
-    a, b = LightingCycleModel(7, 1), StallPipelineModel(7)
+    a, b = LightingCycleModel(7, 1, settle=0), StallPipelineModel(7)
     for t in range(2000):
         valid, ready = bool(rng.random() < 0.7), bool(rng.random() < 0.6)
         va, ta, ra = a.outputs(ready)
@@ -301,7 +302,7 @@ def test_cycle_model_one_round_is_the_stall_pipeline():
 def test_cycle_model_rounds():
     """K = 3, never stalled: a pixel is accepted every 3 clocks and leaves latency + 2
     clocks after its acceptance."""
-    m = LightingCycleModel(5, 3)
+    m = LightingCycleModel(5, 3, settle=0)
     accepted, out = [], []
     for t in range(30):
         v, tok, _ = m.outputs(True)
@@ -311,6 +312,21 @@ def test_cycle_model_rounds():
             accepted.append(t)
     assert accepted[:4] == [0, 3, 6, 9]
     assert out[:3] == [(7, 0), (10, 3), (13, 6)]
+
+
+def test_cycle_model_settles_after_reset():
+    """No pixel in the first STATE_SETTLE clocks, stalled or not; then the schedule."""
+    m = LightingCycleModel(5, 2)
+    assert m.settle == STATE_SETTLE == 6
+    accepted = []
+    for t in range(20):
+        ready = t % 4 != 0  # stalls do not hold the settling back
+        _, _, in_ready = m.outputs(ready)
+        took = m.clock(True, t, ready)
+        assert took == in_ready
+        if took:
+            accepted.append(t)
+    assert accepted[:3] == [STATE_SETTLE, STATE_SETTLE + 2, STATE_SETTLE + 4]
 
 
 @pytest.mark.parametrize("kwargs, message", [
@@ -328,6 +344,8 @@ def test_init_wrong_params(kwargs, message):
 def test_cycle_model_rejects():
     with pytest.raises(ValueError, match="rounds"):
         LightingCycleModel(3, 0)
+    with pytest.raises(ValueError, match="settle"):
+        LightingCycleModel(3, 1, settle=-1)
 
 
 # ---------------------------------------------------------------------------------------
@@ -375,12 +393,13 @@ def test_rtl_cycle_exact_edge_state():
 
 def test_rtl_cycle_exact_random_and_edges():
     """10,000 random fragments plus the edges at one pixel per clock (K = 1: a local
-    and a directional light, one per channel)."""
+    and a directional light, one per channel): refused only while the schedule settles
+    after reset."""
     sc = random_scene(np.random.default_rng(8), n_lights=2, n_spots=0, n_directional=1)
     st = lighting_state(sc, 1.0)
     assert rounds(st, 2) == 1
     res = _check(Lighting(), st, 10_000, 9)
-    assert res.stalled_cycles > 100 and res.busy_cycles == 0
+    assert res.stalled_cycles > 100 and 0 < res.busy_cycles <= STATE_SETTLE
 
 
 def test_rtl_cycle_exact_reflectance():

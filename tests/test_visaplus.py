@@ -79,4 +79,6 @@ def test_lighting_side_fifo_holds_every_fragment_in_the_stage():
     per register stage), or it would hold the input back; the retiming lengthens it."""
     from hdl.lighting import Lighting
     from hdl.visaplus import LIGHTING_FIFO_DEPTH
-    assert LIGHTING_FIFO_DEPTH >= Lighting.latency == Lighting(light_channels=1).latency
+    one_channel = Lighting(light_channels=1)
+    one_channel._MustUse__used = True  # built for its latency only, never elaborated
+    assert LIGHTING_FIFO_DEPTH >= Lighting.latency == one_channel.latency
