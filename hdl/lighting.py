@@ -277,8 +277,12 @@ class Lighting(wiring.Component):
         repeat = pipe.valid[0] & ~last1
         m.d.comb += [pi.valid.eq(repeat | (self.i.valid & settled)),
                      self.i.ready.eq(pipe.en & ~repeat & settled)]
+        # the round stage 1 holds from the next enabled clock on; the channels register
+        # its slot at the same edge as round1 (a pixel enters stage 1 with round 0)
+        round_next = Signal(range(p.max_rounds), name="round_next")
+        m.d.comb += round_next.eq(Mux(repeat, round1 + 1, 0))
         with m.If(pipe.en):
-            m.d.sync += round1.eq(Mux(repeat, round1 + 1, 0))
+            m.d.sync += round1.eq(round_next)
             with m.If(~repeat):
                 m.d.sync += pay1.eq(self.i.payload)
         first = carry(round1 == 0, 1, "first")
@@ -297,7 +301,8 @@ class Lighting(wiring.Component):
 
         sums = {key: [[] for _ in range(3)] for key in "ADS"}  # stage 43 terms
         for c in range(C):
-            self._channel(m, pipe, c, slots[c], round1, pay1, mat, nh15, rh15, sums, carry)
+            self._channel(m, pipe, c, slots[c], round_next, pay1, mat, nh15, rh15, sums,
+                          carry)
 
         # ---- 44: sum over the channels (< C 2**25 <= 2**28); beside it the reflectance
         # mode's start value, the cube colour x/255 in UQ1.16 -> UQ.20 (its own carry
@@ -359,25 +364,28 @@ class Lighting(wiring.Component):
                 m.d.comb += self.o.payload[name].eq(out)
         return m
 
-    def _channel(self, m, pipe, c, chan, round1, pay1, mat, nh15, rh15, sums, carry):
+    def _channel(self, m, pipe, c, chan, round_next, pay1, mat, nh15, rh15, sums, carry):
         """Channel ``c``: its slot at stage 1, then everything up to the stage-43 terms."""
         p = self.params
         C, V = p.light_channels, p.vec_frac
         reg = pipe.reg
         pre = f"ch{c}"
         lights, mats = self.lights, self.materials
-        # ---- 1: this round's slot: the active position whose rank is the round
+        # ---- 1: this round's slot: the active position whose rank is the round,
+        # registered with the round (from the round the stage holds next), so that
+        # stage 1's record multiplexer starts from registers
         hit_any = Signal(name=f"{pre}_slot1")
         t1 = Signal(range(p.lights_per_channel), name=f"{pre}_t1")
         sp1 = Signal(name=f"{pre}_sp1")  # the spot phase (phase 0) of a spot light
         hits = []
         for act, rank, t, spot_phase in chan:
-            hits.append((act & (rank == round1), t, spot_phase))
-        m.d.comb += hit_any.eq(Cat(*(h for h, _, _ in hits)).any())
+            hits.append((act & (rank == round_next), t, spot_phase))
         t_bits = [Cat(*(h & ((t >> b) & 1) for h, t, _ in hits)).any()
                   for b in range(len(t1))]
-        m.d.comb += [t1.eq(Cat(*t_bits)),
-                     sp1.eq(Cat(*(h for h, _, sph in hits if sph)).any())]
+        with m.If(pipe.en):
+            m.d.sync += [hit_any.eq(Cat(*(h for h, _, _ in hits)).any()),
+                         t1.eq(Cat(*t_bits)),
+                         sp1.eq(Cat(*(h for h, _, sph in hits if sph)).any())]
         # record index l = c + C t: its low bits are the constant c
         cb = (C - 1).bit_length()
         li1 = Cat(Const(c, cb), t1) if cb else t1
