@@ -138,16 +138,19 @@ class Rasterizer(wiring.Component):
       (whose sign is ``x > x_max``) and the Bresenham term t = e + m (whose sign gives
       the next step's carry, so a step is one adder per register, its operand chosen
       by a register bit); per plane the values on the long edge and on the clip
-      column, and whether the row starts on the clip column (long edge off screen).
+      column.
       The record's held fields (steps, increments, the short edges' constants and the
       lower edge's start, the triangle's constants) load with it.
     * The *row stage* holds the next span: the row's start and end clamped to
       [0, x_max] by multiplexers on the edge's sign bits, then one subtraction gives
       its length - 1 and whether it is empty (an empty row is dropped there: it is
-      not valid); the chosen start value of every plane, its step and the constants.
+      not valid); both start values of every plane (edge and clip column), its copy
+      of whether the row starts on the clip column (the long edge off screen, one LUT
+      of the stepper's sign bits), its step and the constants.
     * The *emitter* holds one span: x, the fragments left (a down-counter, and a
       register flag for "this fragment is the span's last"), y, direction, per plane
-      the running value and its step. It sends one fragment per clock and, with its
+      the running value (loaded with the start value the row stage's bit chooses) and
+      its step. It sends one fragment per clock and, with its
       last fragment (or when idle), takes the row stage's span.
     * A *skid register* (one fragment) catches the emitter's fragment when ``o`` is
       not ready; ``o`` shows it first, and the emitter waits while it is full.
@@ -174,9 +177,9 @@ class Rasterizer(wiring.Component):
     ("throughput_test") with the cycle model. ``i.ready`` and ``o.valid`` depend on
     registers only (not on ``o.ready``).
 
-    Resources at the defaults: no multiplier, no ROM; per plane 10 x 40 bits of
+    Resources at the defaults: no multiplier, no ROM; per plane 11 x 40 bits of
     flip-flops (held step, dy, inc0, inc1; the stepper's edge and column values; the
-    row stage's start value and step; the emitter's value and step) and the skid's
+    row stage's two start values and step; the emitter's value and step) and the skid's
     frag_bits; 54 40-bit adders (per plane: span, long edge, clip column; inc0/inc1 come
     precomputed). ``stage_rasterizer`` (``python -m hdl.synth --unit stage_rasterizer
     --speeds 8 --seeds 2``, ports on the harness's registers): 6,091 LUT4, 1,278 CCU2C,
@@ -264,7 +267,6 @@ class Rasterizer(wiring.Component):
         acc_e = {pl: sig(signed(A), f"{pl}_on_edge") for pl in PLANES}
         acc_c = {pl: sig(signed(A), f"{pl}_on_col") for pl in PLANES}
         carry = {pl: sig(1, f"{pl}_carry") for pl in PLANES}  # copies of ~tl[E]
-        use_col = {pl: sig(1, f"{pl}_use_col") for pl in PLANES}
 
         # the record's first row, from i
         has_upper = ip.rows_upper != 0
@@ -281,7 +283,6 @@ class Rasterizer(wiring.Component):
                      tu_in.eq(ip.u_e + ip.u_m), tb_in.eq(ip.b_e + ip.b_m),
                      gu_in.eq(ip.u_x + nxm), gb_in.eq(ip.b_x + nxm)]
         carry_in = ~tl_in[E]
-        use_col_in = Mux(ip.dir, ~gl_in[X], ip.l_x[X - 1])
 
         def kp1(k):
             return (k + 1)[:X].as_signed()
@@ -301,7 +302,6 @@ class Rasterizer(wiring.Component):
         xl_n, gl_n, tl_n = dda(xl, gl, tl, h["l_k"], h["l_kp1"], h["l_m"], h["l_md"], "long")
         xs_n, gs_n, ts_n = dda(xs, gs, ts, sk, skp1, sm, smd, "short")
         left_is2 = left == 2
-        use_col_n = Mux(h["dir"], ~gl_n[X], xl_n[X - 1])
 
         with m.If(ctl["erec"].i_ready):
             m.d.sync += [
@@ -350,12 +350,12 @@ class Rasterizer(wiring.Component):
             with m.If(c.st_en):
                 with m.If(c.lo):
                     m.d.sync += [acc_e[pl].eq(ip[f"{pl}_edge"]), acc_c[pl].eq(ip[f"{pl}_col"]),
-                                 carry[pl].eq(carry_in), use_col[pl].eq(use_col_in)]
+                                 carry[pl].eq(carry_in)]
                 with m.Else():
                     inc = Mux(carry[pl], hp[pl]["inc1"], hp[pl]["inc0"])
                     m.d.sync += [acc_e[pl].eq(acc_e[pl] + inc),  # wraps at A bits
                                  acc_c[pl].eq(acc_c[pl] + hp[pl]["dy"]),
-                                 carry[pl].eq(~tl_n[E]), use_col[pl].eq(use_col_n)]
+                                 carry[pl].eq(~tl_n[E])]
 
         # -------------------------------------------------------------- row stage
         # the stepper's row clamped to [0, x_max]: a, b are (start, end) for dir 1 and
@@ -371,7 +371,14 @@ class Rasterizer(wiring.Component):
         r_x, r_rem = sig(unsigned(PB), "row_x"), sig(unsigned(PB), "row_rem")
         r_y, r_dir = sig(unsigned(PB), "row_span_y"), sig(1, "row_dir")
         r_zero, r_one = sig(1, "row_rem_0"), sig(1, "row_rem_1")  # a span of 1, 2 pixels
-        r_acc = {pl: sig(signed(A), f"{pl}_row") for pl in PLANES}
+        # both of a plane's start values, and whether the row starts on the clip column
+        # (the long edge off screen), each plane its own copy of that bit: it comes from
+        # the stepper's registers through one LUT (the emitter chooses; were the stepper
+        # to keep it, it would come out of the long edge's adder to the 18 planes)
+        r_acc_e = {pl: sig(signed(A), f"{pl}_row_on_edge") for pl in PLANES}
+        r_acc_c = {pl: sig(signed(A), f"{pl}_row_on_col") for pl in PLANES}
+        r_use_col = {pl: sig(1, f"{pl}_row_use_col") for pl in PLANES}
+        use_col = Mux(d, ~gl[X], xl[X - 1])
         r_step = {pl: sig(signed(A), f"{pl}_row_step") for pl in PLANES}
         r_const = {c: sig(_shape(f), f"row_{c}") for c, f in consts.items()}
         with m.If(cs.r_free):
@@ -382,8 +389,8 @@ class Rasterizer(wiring.Component):
             m.d.sync += [r_const[c].eq(hc[c]) for c in consts]
         for pl in PLANES:
             with m.If(ctl[pl].r_free):
-                m.d.sync += [r_acc[pl].eq(Mux(use_col[pl], acc_c[pl], acc_e[pl])),
-                             r_step[pl].eq(hp[pl]["step"])]
+                m.d.sync += [r_acc_e[pl].eq(acc_e[pl]), r_acc_c[pl].eq(acc_c[pl]),
+                             r_use_col[pl].eq(use_col), r_step[pl].eq(hp[pl]["step"])]
 
         # ---------------------------------------------------------------- emitter
         ex, ey = sig(unsigned(PB), "span_x"), sig(unsigned(PB), "span_y")
@@ -404,7 +411,8 @@ class Rasterizer(wiring.Component):
         for pl in PLANES:
             c = ctl[pl]
             with m.If(c.e_go):  # wraps at A bits
-                m.d.sync += eacc[pl].eq(Mux(c.efree, r_acc[pl], eacc[pl] + estep[pl]))
+                start = Mux(r_use_col[pl], r_acc_c[pl], r_acc_e[pl])
+                m.d.sync += eacc[pl].eq(Mux(c.efree, start, eacc[pl] + estep[pl]))
             with m.If(c.take):
                 m.d.sync += estep[pl].eq(r_step[pl])
 
