@@ -7,7 +7,7 @@ from amaranth.hdl import Cat, Const, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
-from hdl.formats import round_shift, round_shift_parts, saturate, shape_of
+from hdl.formats import round_shift_parts, saturate, shape_of
 from hdl.pipeline import StallPipeline
 from hdl.reciprocal import RECIPROCAL_LATENCY, leading_zeros, reciprocal_stages
 from model.formats import PLANE_FRAG_BITS, Fixed
@@ -84,7 +84,8 @@ class Perspective(wiring.Component):
         0  Qc = max(q, 0) (31 unsigned), lz = leading zeros (0..31), comb.
         1  homogeneous planes clamped to [-Qc, Qc] (32 signed)
         2  Qn = Qc << lz; Qr = Qn[7:31] (24 unsigned); plane << (lz & ~3)
-        3  AQn = plane << lz (32 signed, no overflow: |AQn| <= Qn < 2**31)
+        3  AQn = plane << lz (32 signed, no overflow: |AQn| <= Qn < 2**31); the
+           rounding's kept bits and carry of the mode's value (below)
       4, 5 homogeneous: aqn = round_shift(AQn, 14) saturated to 18 signed; linear: the
            result, round_shift(plane, 30 - (w - s)) saturated     | 3-8: reciprocal of
            (both wait to stage 8, 25 signed at most)             | Qr: mant UQ1.17,
@@ -197,16 +198,21 @@ class Perspective(wiring.Component):
                 shifted = Mux(lz_pl2[b], shifted << (1 << b), shifted)[:F]
             sticky = (low2 & low_mask2).any()
             aqn = Cat(sticky, Const(0, drop - 2), shifted[drop - 1:F]).as_signed()
-            v3 = pipe.reg(Mux(hom[pl], aqn, v2), name=f"{pl}_v3", shape=signed(F))
+            # 3: the rounding's two halves (``round_shift_parts``), the mode's chosen
+            # here: homogeneous: round_shift(aqn, drop), whose bits below the half bit
+            # are the sticky bit and zeros; linear: round_shift(plane, linear_shift)
+            ls = p.linear_shift(pl)
+            lin_kept, lin_carry = (round_shift_parts(v2, ls) if ls
+                                   else (v2 << 1, Const(0, 1)))
+            kept3 = pipe.reg(Mux(hom[pl], aqn.shift_right(drop - 1), lin_kept),
+                             name=f"{pl}_kept3", shape=signed(F + 1))
+            carry3 = pipe.reg(Mux(hom[pl], ~aqn[-1] | aqn[0], lin_carry), name=f"{pl}_carry3")
             pre3 = pipe.reg(pre2, name=f"{pl}_pre3")
             # 4, 5: homogeneous: the 18-bit operand (only AQn ~ +2**M rounds up to
             # +2**17); linear: the result, rounded once and saturated to the format: the
-            # rounding's carry chain at 4, the saturation (LUTs) at 5
-            # (round_shift(v3, drop) for a homogeneous v3, whose bits below the half bit
-            # are the sticky bit 0 and zeros: hom_r is only used in that mode)
-            hom_r = (v3.shift_right(drop - 1) + (~v3[-1] | v3[0])).shift_right(1)
-            r4 = pipe.reg(Mux(hom[pl], hom_r, round_shift(v3, p.linear_shift(pl))),
-                          name=f"{pl}_r4", shape=signed(F))
+            # rounding's sum (one carry chain from registers) at 4, the saturation
+            # (LUTs) at 5
+            r4 = pipe.reg((kept3 + carry3).shift_right(1), name=f"{pl}_r4", shape=signed(F))
             pre4 = pipe.reg(pre3, name=f"{pl}_pre4")
             aqn5, _ = saturate(m, r4, AQ_FORMAT, f"{pl}_aqn4")
             lin_v, lin_over = saturate(m, r4, fmt, f"{pl}_lin4")
