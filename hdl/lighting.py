@@ -400,6 +400,13 @@ class Lighting(wiring.Component):
         def rec(stage):
             return record_mux(chan_lights, li.at(stage)[cb:])
 
+        def field(stage, name):
+            """A field of the slot's light record in a register of stage ``stage``,
+            chosen a stage earlier: for a field that feeds a sum (the multiplexer of
+            the state, far from the datapath, and the carry chain in one clock were the
+            stage's limit)."""
+            return reg(getattr(rec(stage - 1), name), name=f"{pre}_{name}{stage}")
+
         # ---- 2: L = Lpos - P (19 bits: the difference of two 18-bit codes) or the
         # directional light's VECTOR code
         r1 = rec(1)
@@ -424,10 +431,10 @@ class Lighting(wiring.Component):
         # right shifts r = shift - exponent (r <= 0: the term saturates q)
         p1_17 = pipe.mul(r15.k1_mant, ln["len_mant"], name=f"{pre}_p1_17")
         p2_17 = pipe.mul(r15.k2_mant, ln["sq_mant"], name=f"{pre}_p2_17")
-        r1_17 = pipe.delay(reg(r15.k1_shift - ln["len_exp"], name=f"{pre}_r1_16",
-                               shape=signed(8)), 1, name=f"{pre}_r1")
-        r2_17 = pipe.delay(reg(r15.k2_shift - ln["sq_exp"], name=f"{pre}_r2_16",
-                               shape=signed(8)), 1, name=f"{pre}_r2")
+        r1_17 = reg(field(16, "k1_shift") - pipe.delay(ln["len_exp"], 1, name=f"{pre}_le"),
+                    name=f"{pre}_r1_17", shape=signed(8))
+        r2_17 = reg(field(16, "k2_shift") - pipe.delay(ln["sq_exp"], 1, name=f"{pre}_se"),
+                    name=f"{pre}_r2_17", shape=signed(8))
         # ---- 18: partial sums of the dots; the shifted terms with one rounding bit
         pn18 = [reg(pn17[0] + pn17[1], name=f"{pre}_pn01_18"), reg(pn17[2], name=f"{pre}_pn2_18")]
         pa18 = [reg(pa17[0] + pa17[1], name=f"{pre}_pa01_18"), reg(pa17[2], name=f"{pre}_pa2_18")]
@@ -476,13 +483,13 @@ class Lighting(wiring.Component):
         n20 = reg(Mux(sp19, r19.spot_exponent, record_mux(mats, mat.at(19)).shininess),
                   name=f"{pre}_n20")
         n21 = reg(n20, name=f"{pre}_n21")
-        cone21 = reg((chi >> (V + 1 - COS.frac)) >= rec(20).spot_cos_cutoff,
+        cone21 = reg((chi >> (V + 1 - COS.frac)) >= field(20, "spot_cos_cutoff"),
                      name=f"{pre}_cone21")
         dval, dpos = unit(dn19 >> (V - 1), dn19.any(), "d")
         diff20 = reg(dval, name=f"{pre}_diff20", shape=unsigned(V + 1))
         dpos20 = reg(dpos, name=f"{pre}_dpos20")
         qsum = Signal(unsigned(tw + 2), name=f"{pre}_qsum19")
-        m.d.comb += qsum.eq(r19.k0 + t19 + tc19)
+        m.d.comb += qsum.eq(field(19, "k0") + t19 + tc19)
         qsat, _ = saturate(m, qsum, Q_FORMAT, f"{pre}_qsat19")
         q20 = reg(Mux(sat19, Q_FORMAT.max_code, qsat), name=f"{pre}_q20")
         # ---- 22-34: x^n, the specular term (phase 1) or the spot factor (phase 0)
