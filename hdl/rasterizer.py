@@ -182,9 +182,10 @@ class Rasterizer(wiring.Component):
     row stage's two start values and step; the emitter's value and step) and the skid's
     frag_bits; 54 40-bit adders (per plane: span, long edge, clip column; inc0/inc1 come
     precomputed). ``stage_rasterizer`` (``python -m hdl.synth --unit stage_rasterizer
-    --speeds 8 --seeds 2``, ports on the harness's registers): 6,091 LUT4, 1,278 CCU2C,
-    14,557 FF, 137 MHz at grade 8, limited by the long edge's next x against x_max
-    (``use_col``) broadcast to the 18 planes' copies (5.4 ns of its 7.3 ns routing).
+    --speeds 8 --seeds 2``, ports on the harness's registers): 6,072 LUT4, 1,278 CCU2C,
+    15,277 FF, 146.7 MHz at grade 8, limited by the long edge's 33-bit DDA term, whose
+    sign (the next row's carry) goes to the 18 planes' copies (4.6 ns of its 6.8 ns
+    routing).
     """
 
     latency = RASTERIZER_LATENCY
