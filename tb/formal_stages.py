@@ -887,7 +887,8 @@ STAGE_CHECKS: tuple[Check, ...] = (
           make=lambda **kw: stage("rasterizer", **kw), long=True,
           note="51 CPU s before the four-stage rasterizer (fdcc11e); not rerun since"),
     # lighting: one pixel per K clocks
-    Check("lighting.stall_rule", "lighting", (stall_rule,), _stage_latency("lighting") + 2,
+    Check("lighting.stall_rule", "lighting", (stall_rule,),
+          _stage_latency("lighting") + 2 + _LIGHTING_SETTLE,
           induction=2,
           make=lambda **kw: stage("lighting", **kw), long=True,
           note="48 s (the whole datapath in the induction)"),

@@ -7,11 +7,11 @@ import pytest
 from amaranth.hdl import Module, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
-from amaranth.sim import Simulator
 
 from hdl.pipeline import StallPipeline, fabric_tree_levels, uses_dsp_block
 from model.formats import FABRIC_MUL_BITS
 from model.pipeline import StallPipelineModel
+from tb.amaranth_sim import run_cycle_check
 
 
 def test_model_latency_order_and_stall():
@@ -43,13 +43,14 @@ class _Product(wiring.Component):
         self.shapes, self.latency = (a_shape, b_shape), stages
         super().__init__({
             "i": In(stream.Signature(data.StructLayout({"a": a_shape, "b": b_shape}))),
-            "o": Out(stream.Signature(signed(a_shape.width + b_shape.width + 1)))})
+            "o": Out(stream.Signature(data.StructLayout(
+                {"p": signed(a_shape.width + b_shape.width + 1)})))})
 
     def elaborate(self, platform):
         m = Module()
         pipe = StallPipeline(m, self.i, self.o, self.latency)
-        m.d.comb += self.o.payload.eq(pipe.product(self.i.payload.a, self.i.payload.b,
-                                                   name="p", stages=self.latency))
+        m.d.comb += self.o.payload.p.eq(pipe.product(self.i.payload.a, self.i.payload.b,
+                                                     name="p", stages=self.latency))
         return m
 
 
@@ -70,29 +71,11 @@ def test_pipelined_product_exhaustive_with_stalls(a_shape, b_shape, extra):
         return range(lo, lo + (1 << shape.width))
 
     pairs = list(itertools.product(codes(a_shape), codes(b_shape)))
-    rng = np.random.default_rng(5)
-    got = []
-
-    async def bench(ctx):
-        k = 0
-        while len(got) < len(pairs):
-            send = k < len(pairs) and rng.random() < 0.8
-            ctx.set(dut.i.valid, send)
-            if send:
-                ctx.set(dut.i.payload, {"a": pairs[k][0], "b": pairs[k][1]})
-            ctx.set(dut.o.ready, rng.random() < 0.7)
-            await ctx.delay(1e-7)
-            if ctx.get(dut.o.valid) and ctx.get(dut.o.ready):
-                got.append(ctx.get(dut.o.payload))
-            if send and ctx.get(dut.i.ready):
-                k += 1
-            await ctx.tick()
-
-    sim = Simulator(dut)
-    sim.add_clock(1e-6)
-    sim.add_testbench(bench)
-    sim.run()
-    assert got == [a * b for a, b in pairs]
+    a, b = (np.array(v, dtype=np.int64) for v in zip(*pairs, strict=True))
+    # every clock against the stall rule's cycle model, the products in order
+    res = run_cycle_check(dut, {"a": a, "b": b}, {"p": a * b}, seed=5, p_valid=0.8,
+                          p_ready=0.7)
+    assert res.transfers_out == len(pairs) and res.stalled_cycles > 0
 
 
 def test_pipelined_product_refuses_too_few_clocks():
