@@ -9,7 +9,9 @@ way, so the two frames are equal bit for bit):
 
 Each stage after the perspective unit is a ``FragmentStage``: it takes its fields from
 the fragment by name and the rest travel around it (a delay line on the unit's own
-enable, or for the variable-rate lighting stage a FIFO). The maps, the depth buffer
+enable, or for the variable-rate lighting stage a FIFO). A skid buffer
+(``hdl/skid.py``) stands before each stage up to the lighting stage, so that no ready
+path runs through more than one stage's enable. The maps, the depth buffer
 and the frame buffer are outside the core, behind memory ports (the paper's separate
 memory chips); ``VisaPlusSim`` adds them as memories, a loader and a scan-out, for
 simulation.
@@ -28,11 +30,13 @@ from hdl.lighting import Lighting
 from hdl.perspective import Perspective
 from hdl.rasterizer import Rasterizer
 from hdl.reflect import ReflectedRay
+from hdl.skid import SkidBuffer
 from hdl.texture_sampler import TextureSampler
 from model.formats import DEPTH
 from model.render import PipelineParams
 
-__all__ = ["MAP_BANKS", "SHADING_UNITS", "VisaPlusCore", "VisaPlusSim", "build_unit"]
+__all__ = ["MAP_BANKS", "SHADING_UNITS", "SKID_BEFORE", "VisaPlusCore", "VisaPlusSim",
+           "build_unit"]
 
 #: The banked map memories, in the order of ``VisaPlusSim``'s memory numbers
 #: (memory 4 k + b is bank b of map k; then the depth buffer and the frame buffer).
@@ -46,6 +50,14 @@ LIGHTING_FIFO_DEPTH = 64
 #: The units after the perspective unit, in pipeline order.
 SHADING_UNITS = ("bump", "reflect", "texture", "environment", "diffuse", "specular",
                  "lighting", "blend", "framebuffer")
+
+#: The stages with a skid buffer before them. Without them the lighting stage's
+#: ``i.ready`` (one pixel in K clocks) reached the enable of every stage before it in
+#: one combinational chain across the die (nextpnr's estimate for the placed pipeline:
+#: 22.7 MHz). After the lighting stage no skid is needed: the pipeline's output is
+#: always ready (``VisaPlusSim``), so blend and the frame buffer never stall.
+SKID_BEFORE = ("bump", "reflect", "texture", "environment", "diffuse", "specular",
+               "lighting")
 
 
 def build_unit(name: str, params: PipelineParams):
@@ -116,7 +128,10 @@ class VisaPlusCore(wiring.Component):
             "framebuffer": None,  # everything but the unit's own fields
         }
         self.stages = {}
+        self.skids = {}
         for name, unit in self.units.items():
+            if name in SKID_BEFORE:
+                self.skids[name] = SkidBuffer(data.StructLayout(frag))
             drop = drops[name]
             if drop is None:
                 drop = [f for f in frag if f not in layout_fields(unit.input_layout)]
@@ -151,13 +166,22 @@ class VisaPlusCore(wiring.Component):
         m.submodules.perspective = persp = self.perspective
         for name, stage in self.stages.items():
             m.submodules[name] = stage
+        for name, skid in self.skids.items():
+            m.submodules[f"skid_{name}"] = skid
         wiring.connect(m, wiring.flipped(self.i), rast.i)
         wiring.connect(m, rast.o, persp.i)
+
+        def feed(prev, nxt):  # a stream into the next, field by field
+            m.d.comb += [nxt.valid.eq(prev.valid), prev.ready.eq(nxt.ready)]
+            for k in layout_fields(nxt.payload.shape()):
+                m.d.comb += getattr(nxt.payload, k).eq(getattr(prev.payload, k))
+
         prev = persp.o
-        for stage in self.stages.values():
-            m.d.comb += [stage.i.valid.eq(prev.valid), prev.ready.eq(stage.i.ready)]
-            for k in layout_fields(stage.i.payload.shape()):
-                m.d.comb += getattr(stage.i.payload, k).eq(getattr(prev.payload, k))
+        for name, stage in self.stages.items():
+            if name in self.skids:
+                feed(prev, self.skids[name].i)
+                prev = self.skids[name].o
+            feed(prev, stage.i)
             prev = stage.o
         wiring.connect(m, prev, wiring.flipped(self.o))
 

@@ -262,7 +262,8 @@ def _fragment_stage(name: str, **params):
     # the rest of the core is built but never elaborated: tell Amaranth so (its
     # UnusedElaboratable warning), the way an elaborated object is marked
     for obj in (core, core.rasterizer, core.perspective, *core.units.values(),
-                *core.stages.values(), *(s.sideband for s in core.stages.values())):
+                *core.stages.values(), *(s.sideband for s in core.stages.values()),
+                *core.skids.values()):
         if obj is not None:
             obj._MustUse__used = True
     st = core.stages[name]
@@ -762,7 +763,10 @@ def fifo_never_full(b: Bench) -> None:
 
 def _streams(core) -> list[tuple[str, object]]:
     out = [("rasterizer", core.rasterizer.o), ("perspective", core.perspective.o)]
-    out += [(name, st.o) for name, st in core.stages.items()]
+    for name, st in core.stages.items():
+        if name in core.skids:
+            out.append((f"skid_{name}", core.skids[name].o))
+        out.append((name, st.o))
     return out
 
 
