@@ -221,6 +221,18 @@ def _shape_width(shape) -> int:
     return Shape.cast(shape).width
 
 
+def _dp16kd_params(*, regmode_a: str) -> dict:
+    """The DP16KD configuration both wrappers use: 18-bit ports, port B read through
+    its output register, synchronous reset, chip selects decoded to 0b000."""
+    return {
+        "p_DATA_WIDTH_A": BRAM_LANE, "p_DATA_WIDTH_B": BRAM_LANE,
+        "p_REGMODE_A": regmode_a, "p_REGMODE_B": "OUTREG",
+        "p_RESETMODE": "SYNC", "p_ASYNC_RESET_RELEASE": "SYNC",
+        "p_CSDECODE_A": "0b000", "p_CSDECODE_B": "0b000",
+        "p_WRITEMODE_A": "NORMAL", "p_WRITEMODE_B": "NORMAL", "p_GSR": "AUTO",
+    }
+
+
 def rom_layout(contents, width: int) -> tuple[dict[int, int], list[int]]:
     """Which bits of a ROM word vary, and the value of those that do not.
 
@@ -290,13 +302,7 @@ def registered_rom(m, contents, addr, *, en, name: str, shape, platform=None,
             base = half * (BRAM_WORDS // 2) if paired else 0
             for a, w in enumerate(contents):
                 words[base + a] = sum(((w >> bit) & 1) << i for i, bit in enumerate(lane))
-        params = {
-            "p_DATA_WIDTH_A": BRAM_LANE, "p_DATA_WIDTH_B": BRAM_LANE,
-            "p_REGMODE_A": "OUTREG", "p_REGMODE_B": "OUTREG",
-            "p_RESETMODE": "SYNC", "p_ASYNC_RESET_RELEASE": "SYNC",
-            "p_CSDECODE_A": "0b000", "p_CSDECODE_B": "0b000",
-            "p_WRITEMODE_A": "NORMAL", "p_WRITEMODE_B": "NORMAL", "p_GSR": "AUTO",
-        }
+        params = _dp16kd_params(regmode_a="OUTREG")
         for k in range(BRAM_WORDS // 16):  # 16 words of 18 bits in 20-bit slots each
             params[f"p_INITVAL_{k:02X}"] = Const(
                 sum(words[16 * k + i] << (20 * i) for i in range(16)), 320)
@@ -400,13 +406,7 @@ def registered_delay(m, value, cycles: int, *, en, name: str, platform=None,
     # ADA[1:0] are the write's byte enables in 18-bit mode (both bytes), ADx[3:2] unused
     write_addr = Cat(Const(0b11, 2), Const(0, 2), write_ptr, Const(0, word_bits - bits))
     read_addr = Cat(Const(0, 4), read_ptr, Const(0, word_bits - bits))
-    params = {
-        "p_DATA_WIDTH_A": BRAM_LANE, "p_DATA_WIDTH_B": BRAM_LANE,
-        "p_REGMODE_A": "NOREG", "p_REGMODE_B": "OUTREG",
-        "p_RESETMODE": "SYNC", "p_ASYNC_RESET_RELEASE": "SYNC",
-        "p_CSDECODE_A": "0b000", "p_CSDECODE_B": "0b000",
-        "p_WRITEMODE_A": "NORMAL", "p_WRITEMODE_B": "NORMAL", "p_GSR": "AUTO",
-    }
+    params = _dp16kd_params(regmode_a="NOREG")
     for k in range(BRAM_WORDS // 16):
         params[f"p_INITVAL_{k:02X}"] = Const(0, 320)
     out_bits = []
