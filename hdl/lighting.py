@@ -3,7 +3,6 @@
 from amaranth.hdl import Array, Cat, Const, Module, Mux, Signal, Value, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
-from amaranth.utils import ceil_log2
 
 from hdl.formats import round_shift, saturate
 from hdl.normalize import NORMALIZE_LATENCY, normalize_stages
@@ -223,6 +222,7 @@ class Lighting(wiring.Component):
         slots = []  # per channel: list of (active, rank, t, spot phase)
         counts = []
         cnt_shape = unsigned(p.max_rounds.bit_length())
+        levels = 1  # the register stages built, counted as they are built: the act bits
         for c in range(C):
             acts, where = [], []
             for t in range(p.lights_per_channel):
@@ -233,27 +233,26 @@ class Lighting(wiring.Component):
                     m.d.sync += act.eq(cond & light.spot if spot_phase else cond)
                     acts.append(act)
                     where.append((t, spot_phase))
-            prefix = [Value.cast(a) for a in acts]  # inclusive sums
-            step = 1
+            prefix = [Value.cast(a) for a in acts]  # inclusive sums (a channel has >= 2 slots)
+            step, prefix_levels = 1, 0
             while step < len(acts):
+                prefix_levels += 1
                 level = []
                 for k, v in enumerate(prefix):
                     r = Signal(cnt_shape, name=f"psum{c}_{k}_{step}")
                     m.d.sync += r.eq(v + prefix[k - step] if k >= step else v)
                     level.append(r)
                 prefix, step = level, 2 * step
-            if step == 1:  # one slot: its sum is its bit, a level of its own
-                r = Signal(cnt_shape, name=f"psum{c}_0_1")
-                m.d.sync += r.eq(prefix[0])
-                prefix = [r]
             chan = []
             for k, (act, (t, spot_phase)) in enumerate(zip(acts, where, strict=True)):
                 rank = prefix[k - 1] if k else Const(0, cnt_shape)
                 chan.append((act, rank, t, spot_phase))
             slots.append(chan)
             counts.append(prefix[-1])
+        levels += prefix_levels  # the same in every channel
         # K - 1 = max(1, max_c count_c) - 1: a tree of compares, a register a level
         while len(counts) > 1:
+            levels += 1
             level = []
             for j in range(0, len(counts), 2):
                 a, b = counts[j], counts[j + 1]
@@ -263,7 +262,7 @@ class Lighting(wiring.Component):
             counts = level
         rounds_m1 = Signal(range(p.max_rounds), name="rounds_m1")
         m.d.sync += rounds_m1.eq(Mux(counts[0] == 0, 0, counts[0] - 1))
-        levels = 2 + ceil_log2(p.max_rounds) + ceil_log2(C)
+        levels += 1
         assert levels == STATE_SETTLE, (levels, STATE_SETTLE)
         # no pixel before those registers hold the state's schedule
         settling = Signal(STATE_SETTLE, name="settling")
