@@ -36,6 +36,11 @@ __all__ = ["LIGHTING_LATENCY", "LIGHT_LAYOUT", "MATERIAL_LAYOUT", "Lighting", "r
 #: K - 1 enabled clocks after it was accepted, K = its rounds).
 LIGHTING_LATENCY = 51
 
+#: Register bits per copy of the stall enable (``StallPipeline``'s ``group_bits``): one
+#: enable net to the whole stage (some 13,000 register bits with the multipliers' at
+#: C = 1) was its slowest path, 10.1 ns of routing.
+LIGHTING_ENABLE_GROUP_BITS = 1024
+
 
 def record_layout(fields: dict) -> data.StructLayout:
     """A state record's layout from a field table of ``model/lighting.py``."""
@@ -205,7 +210,9 @@ class Lighting(wiring.Component):
         C = p.light_channels
         L = self.latency
         pi, po = _End("pipe_i"), _End("pipe_o")
-        pipe = StallPipeline(m, pi, po, L, platform=platform)
+        pipe = StallPipeline(m, pi, po, L, platform=platform,
+                             group_bits=LIGHTING_ENABLE_GROUP_BITS)
+        self._pipe = pipe  # for a formal bench: pipe.copies_agree()
         reg = pipe.reg
 
         def carry(value, stage, name):
@@ -326,7 +333,7 @@ class Lighting(wiring.Component):
                 total = Signal(unsigned(ACC_BITS + 1), name=f"accsum{key}{j}44")
                 m.d.comb += total.eq(Mux(first.at(44), init, acc) + tot44[key][j])
                 clamped, _ = saturate(m, total, _ACC, f"accsat{key}{j}44")
-                with m.If(pipe.en & pipe.valid[43]):
+                with m.If(pipe.enable(ACC_BITS) & pipe.valid[43]):
                     m.d.sync += acc.eq(clamped)
                 acc45[key].append(acc)
         # ---- 46: operands, rounded to UQ4.14 and saturated

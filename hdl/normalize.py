@@ -169,7 +169,7 @@ def normalize_stages(m, pipe, v, p: NormalizeParams, *, prefix="norm") -> dict:
         init=[{"c0": int(a), "c1": int(b)} for a, b in zip(c0, c1, strict=True)])
     m.submodules[f"{prefix}_table"] = table
     rd = table.read_port(domain="sync")
-    m.d.comb += [rd.addr.eq(Cat(sn6[M - K:M], hi6)), rd.en.eq(pipe.en)]
+    m.d.comb += [rd.addr.eq(Cat(sn6[M - K:M], hi6)), rd.en.eq(pipe.enable(p.c0_bits + p.c1_bits))]
     dx7 = reg(sn6[p.drop_bits:p.drop_bits + D], "dx7")
     if S >= LEN_FRAC + 1:
         m1c = sn6[S - LEN_FRAC - 1:]

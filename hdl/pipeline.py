@@ -5,6 +5,14 @@ global enable, ``en = ~o.valid | o.ready``, which is also ``i.ready``: one resul
 clock when the output is not stalled, and when it is, every stage holds. The whole
 rule is modelled cycle by cycle in ``model/pipeline.py``.
 
+The enable reaches every register of the unit, and in a big unit that one net is the
+slowest path. With ``group_bits`` the pipeline keeps copies of the enable: every group of
+about that many register bits (in the order they are built, which follows the
+datapath) has its own enable, computed from its own copy of the valid chain, so that
+each net drives one group and Yosys cannot merge the copies (each copy's next state
+reads its own registers). Every copy holds the same values in every reachable state
+(:meth:`StallPipeline.copies_agree`; a formal check asserts it where it is used).
+
 ``i.ready`` depends combinationally on ``o.ready`` (no skid buffer); a chain of units
 therefore has one ready path through all of them. That is cheap and exact at unit
 level; the pixel pipeline decides where to cut the path with skid buffers.
@@ -20,7 +28,7 @@ a MULT18X18D used combinationally, its registers in the fabric, even a 5 x 9 one
 Tables: ``pipe.rom`` reads a ROM through a register (on ECP5 the DP16KD's own).
 """
 
-from amaranth.hdl import Cat, Mux, Signal, Value, ValueCastable
+from amaranth.hdl import Cat, Const, Mux, Shape, Signal, Value, ValueCastable
 from amaranth.utils import ceil_log2
 
 from hdl.ecp5 import registered_mul, registered_rom
@@ -42,13 +50,29 @@ class StallPipeline:
         The ``platform`` the unit's ``elaborate`` received. It only decides how
         :meth:`mul` is built (``hdl/ecp5.py``: an ECP5 primitive or its behavioural
         twin); behaviour is the same either way.
+    group_bits : int, optional
+        Register bits per copy of the enable (default: one enable for all). The
+        registers of :meth:`reg`, :meth:`mul` (both operands and the product) and
+        :meth:`rom` (the word) fill the groups in the order they are built; a register
+        built around the pipeline takes its enable from :meth:`enable`.
+
+    Members
+    -------
+    en : Signal
+        The enable of the first copy; also ``i.ready``.
+    valid : Signal(latency)
+        The valid bit of each stage (the first copy's).
     """
 
-    def __init__(self, m, i, o, latency: int, *, platform=None):
+    def __init__(self, m, i, o, latency: int, *, platform=None, group_bits=None):
         if latency < 1:
             raise ValueError(f"latency must be at least 1, not {latency}")
+        if group_bits is not None and group_bits < 1:
+            raise ValueError(f"group_bits must be at least 1, not {group_bits}")
         self.m = m
         self.platform = platform
+        self.latency, self.group_bits = latency, group_bits
+        self._i_valid, self._o_ready = i.valid, o.ready
         self.en = Signal()
         self.valid = Signal(latency)
         m.d.comb += [
@@ -58,6 +82,36 @@ class StallPipeline:
         ]
         with m.If(self.en):
             m.d.sync += self.valid.eq(Cat(i.valid, self.valid[:-1]))
+        self._copies = [(self.en, self.valid)]
+        self._group_fill = 0
+
+    def enable(self, bits: int) -> Signal:
+        """The enable for ``bits`` more register bits: the current group's copy, or a
+        new copy once the group holds ``group_bits`` (a register is never split)."""
+        if self.group_bits is None:
+            return self.en
+        if self._group_fill and self._group_fill + bits > self.group_bits:
+            k = len(self._copies)
+            en = Signal(name=f"en_copy{k}")
+            valid = Signal(self.latency, name=f"valid_copy{k}")
+            # the rule of the first copy, from this copy's own valid chain
+            self.m.d.comb += en.eq(~valid[-1] | self._o_ready)
+            with self.m.If(en):
+                self.m.d.sync += valid.eq(Cat(self._i_valid, valid[:-1]))
+            self._copies.append((en, valid))
+            self._group_fill = 0
+        self._group_fill += bits
+        return self._copies[-1][0]
+
+    @property
+    def enable_copies(self) -> int:
+        """How many copies of the enable the pipeline has built so far."""
+        return len(self._copies)
+
+    def copies_agree(self) -> Value:
+        """1 when every copy's valid chain equals the first's (then so do the enables):
+        true in every reachable state, for a formal check to assert."""
+        return Cat(*(v == self.valid for _, v in self._copies[1:]), Const(1, 1)).all()
 
     def reg(self, value, *, name: str, shape=None) -> Signal:
         """A register of ``value`` that loads when the pipeline advances.
@@ -67,7 +121,7 @@ class StallPipeline:
         if shape is None:
             shape = value.shape() if isinstance(value, ValueCastable) else Value.cast(value).shape()
         sig = Signal(shape, name=name)
-        with self.m.If(self.en):
+        with self.m.If(self.enable(len(Value.cast(sig)))):
             self.m.d.sync += sig.eq(value)
         return sig
 
@@ -88,8 +142,10 @@ class StallPipeline:
         logic reads them (the DSP then holds a copy). Operands: at most 18 bits each;
         ``shape``: of the result (default the exact product).
         """
-        return registered_mul(self.m, a, b, en=self.en, name=name, platform=self.platform,
-                              shape=shape)
+        na, nb = len(Value.cast(a)), len(Value.cast(b))
+        bits = na + nb + (na + nb if shape is None else Shape.cast(shape).width)
+        return registered_mul(self.m, a, b, en=self.enable(bits), name=name,
+                              platform=self.platform, shape=shape)
 
     def product(self, a, b, *, name: str, stages: int, shape=None) -> Signal:
         """``a * b``, registered ``stages`` enabled clocks after ``a`` and ``b``, with at
@@ -162,8 +218,9 @@ class StallPipeline:
         (:func:`hdl.ecp5.registered_rom`). ``contents``: integer codes of ``shape``
         (a plain shape or a struct layout; a struct layout gives a view).
         """
-        return registered_rom(self.m, contents, addr, en=self.en, name=name, shape=shape,
-                              platform=self.platform)
+        return registered_rom(self.m, contents, addr, en=self.enable(Shape.cast(shape).width),
+                              name=name,
+                              shape=shape, platform=self.platform)
 
 
 def fabric_tree_levels(n: int) -> int:

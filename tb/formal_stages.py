@@ -658,6 +658,42 @@ def rasterizer_x_range(b: Bench) -> None:
 
 # --------------------------------------------------------------------- lighting
 
+class PipelineCopies(wiring.Component):
+    """A unit built on a ``StallPipeline`` with copies of its enable (``group_bits``),
+    with one more output, ``copies_agree``: every copy's valid chain holds the first's
+    (``StallPipeline.copies_agree``). The pipeline is built when the unit elaborates,
+    so this wrapper elaborates it itself and reads the pipeline (``inner._pipe``)."""
+
+    def __init__(self, inner):
+        self.inner, self.params, self.latency = inner, inner.params, inner.latency
+        members = dict(inner.signature.members)
+        members["copies_agree"] = wiring.Out(1)
+        super().__init__(members)
+
+    def elaborate(self, platform):
+        m = Module()
+        m.submodules.inner = self.inner.elaborate(platform)
+        self.inner._MustUse__used = True  # elaborated just above, not through Fragment.get
+        wiring.connect(m, wiring.flipped(self.i), self.inner.i)
+        wiring.connect(m, self.inner.o, wiring.flipped(self.o))
+        mine = {path: value for path, _, value in self.signature.flatten(self)}
+        for path, member, value in self.inner.signature.flatten(self.inner):
+            if path[0] in ("i", "o"):
+                continue
+            if member.flow == wiring.In:
+                m.d.comb += value.eq(mine[path])
+            else:
+                m.d.comb += mine[path].eq(value)
+        m.d.comb += self.copies_agree.eq(self.inner._pipe.copies_agree())
+        return m
+
+
+def copies_agree(b: Bench) -> None:
+    """The copies of the unit's stall enable agree (``PipelineCopies``): true from reset,
+    and what an induction needs to hold every group's registers together."""
+    b.check(b.dut.copies_agree, "the copies of the stall enable agree")
+
+
 def _lighting_rounds(b: Bench, dut) -> Signal:
     """K from the state ports, as documented: per channel c the lights c, c + C, ...
     count 1 when enabled in directphong mode, one more when a spot light; K = the
@@ -891,11 +927,13 @@ STAGE_CHECKS: tuple[Check, ...] = (
           make=lambda **kw: stage("rasterizer", **kw), long=True,
           note="51 CPU s before the four-stage rasterizer (fdcc11e); not rerun since"),
     # lighting: one pixel per K clocks
-    Check("lighting.stall_rule", "lighting", (stall_rule,),
+    Check("lighting.stall_rule", "lighting", (stall_rule, copies_agree),
           _stage_latency("lighting") + 2 + _LIGHTING_SETTLE,
           induction=2,
-          make=lambda **kw: stage("lighting", **kw), long=True,
+          make=lambda **kw: PipelineCopies(stage("lighting", **kw)), long=True,
           note="48 s (the whole datapath in the induction)"),
+    Check("lighting.copies_agree", "lighting", (copies_agree,), 2, induction=1,
+          smtbmc_args=CONTROL_ARGS, make=lambda **kw: PipelineCopies(stage("lighting", **kw))),
     # (the schedule takes its first pixel STATE_SETTLE clocks after reset)
     Check("lighting.issue", "lighting", (lighting_issue,), 12 + _LIGHTING_SETTLE,
           smtbmc_args=CONTROL_ARGS, make=lambda **kw: stage("lighting", **kw)),

@@ -96,3 +96,51 @@ def test_stall_pipeline_rejects_zero_latency():
     dut = Dummy()
     with pytest.raises(ValueError, match="latency must be at least 1"):
         StallPipeline(Module(), dut.i, dut.o, 0)
+
+
+class _Grouped(wiring.Component):
+    """A small unit on a StallPipeline with copies of its enable: ``(x + 1) * 5 + 2``
+    through registers, a product and registers again, a new enable every
+    ``group_bits`` register bits."""
+
+    latency = 6
+
+    def __init__(self, group_bits):
+        self.group_bits = group_bits
+        super().__init__({"i": In(stream.Signature(data.StructLayout({"x": unsigned(8)}))),
+                          "o": Out(stream.Signature(data.StructLayout({"y": unsigned(13)})))})
+
+    def elaborate(self, platform):
+        m = Module()
+        self.pipe = pipe = StallPipeline(m, self.i, self.o, self.latency,
+                                         group_bits=self.group_bits)
+        x1 = pipe.reg(self.i.payload.x, name="x1")
+        x2 = pipe.reg(x1 + 1, name="x2", shape=unsigned(9))
+        p4 = pipe.mul(x2, 5, name="p4")
+        y5 = pipe.reg(p4 + 2, name="y5", shape=unsigned(13))
+        m.d.comb += self.o.payload.y.eq(pipe.reg(y5, name="y6"))
+        return m
+
+
+@pytest.mark.parametrize("group_bits", [None, 1, 20, 40])
+def test_enable_copies_keep_the_stall_rule(group_bits):
+    """With copies of the enable (every copy from its own valid chain) the unit is the
+    same as with one: every clock against the stall rule, under random gaps and stalls;
+    the copies are built as the groups fill (one register per copy at group_bits=1)."""
+    from amaranth.hdl import Fragment
+    dut = _Grouped(group_bits)
+    x = np.arange(256, dtype=np.int64)
+    res = run_cycle_check(dut, {"x": x}, {"y": (x + 1) * 5 + 2}, seed=3, p_valid=0.7,
+                          p_ready=0.6)
+    assert res.transfers_out == 256 and res.stalled_cycles > 0
+    # register bits in order: x1 8, x2 9, the product 9 + 3 + 12, y5 13, y6 13
+    want = {None: 1, 1: 5, 20: 4, 40: 3}[group_bits]
+    built = _Grouped(group_bits)
+    Fragment.get(built, None)
+    assert built.pipe.enable_copies == want
+
+
+def test_stall_pipeline_rejects_empty_groups():
+    dut = _Grouped(None)
+    with pytest.raises(ValueError, match="group_bits must be at least 1, not 0"):
+        StallPipeline(Module(), dut.i, dut.o, 3, group_bits=0)
