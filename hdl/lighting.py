@@ -414,8 +414,18 @@ class Lighting(wiring.Component):
             return reg(getattr(rec(stage - 1), name), name=f"{pre}_{name}{stage}")
 
         # ---- 2: L = Lpos - P (19 bits: the difference of two 18-bit codes) or the
-        # directional light's VECTOR code
-        r1 = rec(1)
+        # directional light's VECTOR code. The positions from a copy of the state's that
+        # loads every clock (within STATE_SETTLE), which the placer can put by the
+        # multiplexer: from the state's own registers the route was the stage's limit
+        near = []
+        for t, light in enumerate(chan_lights):
+            copy = Signal(data.StructLayout({"directional": 1,
+                                             "position": light.position.shape()}),
+                          name=f"{pre}_light{t}_near")
+            m.d.sync += [copy.directional.eq(light.directional),
+                         copy.position.eq(light.position)]
+            near.append(copy)
+        r1 = record_mux(near, li.at(1)[cb:])
         lv2 = [reg(Mux(r1.directional, r1.position[j], r1.position[j] - pos),
                    name=f"{pre}_l{a}2", shape=signed(p.norm_l.width))
                for j, (a, pos) in enumerate(zip("xyz", (pay1.px, pay1.py, pay1.pz),
