@@ -182,7 +182,12 @@ class Lighting(wiring.Component):
     normaliser tables of 18,944 bits and per channel a normaliser table (18,944), the
     DirectPhong tables (19,712) and the reciprocal table (19,456). Pipeline registers
     carry the fragment's cube colours (48 bits) and indices to stage 35-37; the state
-    is read through multiplexers indexed by the light and material indices.
+    is read through multiplexers indexed by the light and material indices (the light
+    positions from a copy of the state that loads every clock). The stall enable is
+    held in copies, one per LIGHTING_ENABLE_GROUP_BITS = 1,024 register bits, each
+    from its own copy of the valid chain (``StallPipeline``: 16 copies at C = 1, 24 at
+    C = 2, 51 flip-flops each; each axis of L = Lpos - P has one, with its own copy of
+    the slot index).
     """
 
     latency = LIGHTING_LATENCY
@@ -425,11 +430,18 @@ class Lighting(wiring.Component):
             m.d.sync += [copy.directional.eq(light.directional),
                          copy.position.eq(light.position)]
             near.append(copy)
-        r1 = record_mux(near, li.at(1)[cb:])
-        lv2 = [reg(Mux(r1.directional, r1.position[j], r1.position[j] - pos),
-                   name=f"{pre}_l{a}2", shape=signed(p.norm_l.width))
-               for j, (a, pos) in enumerate(zip("xyz", (pay1.px, pay1.py, pay1.pz),
-                                                strict=True))]
+        # Each axis's multiplexer reads its own copy of the slot index (with the
+        # slot, on an enable copy of its own, so that Yosys keeps the copies): one
+        # index register drove the selects of all three (some 400 LUT inputs)
+        lv2 = []
+        for j, (a, pos) in enumerate(zip("xyz", (pay1.px, pay1.py, pay1.pz), strict=True)):
+            pipe.new_group()
+            t_axis = Signal.like(t1, name=f"{pre}_t1{a}")
+            with m.If(pipe.enable(len(t1))):
+                m.d.sync += t_axis.eq(Cat(*t_bits))
+            r1 = record_mux(near, t_axis)
+            lv2.append(reg(Mux(r1.directional, r1.position[j], r1.position[j] - pos),
+                           name=f"{pre}_l{a}2", shape=signed(p.norm_l.width)))
         # ---- 2-15: L^ (S1.V), |L| and |L|^2
         ln = normalize_stages(m, pipe, lv2, p.norm_l, prefix=f"{pre}_nrm_l")
         lh = ln["u"]

@@ -103,6 +103,13 @@ class StallPipeline:
         self._group_fill += bits
         return self._copies[-1][0]
 
+    def new_group(self) -> None:
+        """Close the current group: the next register takes a new copy of the enable
+        (for a register that must not share its enable net, as copies of one value
+        that Yosys would otherwise merge)."""
+        if self.group_bits is not None and self._group_fill:
+            self._group_fill = self.group_bits
+
     @property
     def enable_copies(self) -> int:
         """How many copies of the enable the pipeline has built so far."""
