@@ -168,7 +168,8 @@ class Lighting(wiring.Component):
         38-40   f diff, f spec, f * light ambient                       5 / channel
         41-43   f diff * light diffuse, f spec * light specular         6 / channel
         44      sum over the channels
-        45      accumulate over the rounds (saturating, UQ8.20)
+        45      accumulate over the rounds (saturating, UQ8.20); from 46 on only a
+                pixel's last round is valid
         46      round to the UQ4.14 operands
         47, 48  * material ambient, diffuse, specular                    9
         49, 50  + emission
@@ -214,9 +215,12 @@ class Lighting(wiring.Component):
         p = self.params
         C = p.light_channels
         L = self.latency
-        pi, po = _End("pipe_i"), _End("pipe_o")
-        pipe = StallPipeline(m, pi, po, L, platform=platform,
-                             group_bits=LIGHTING_ENABLE_GROUP_BITS)
+        pi = _End("pipe_i")
+        # only a pixel's last round is valid past the accumulators (stage 46 on): the
+        # others leave silently, and the enable is the plain ~o.valid | o.ready of
+        # registers of the stage's own group (not behind a shared "last" register)
+        pipe = StallPipeline(m, pi, self.o, L, platform=platform,
+                             group_bits=LIGHTING_ENABLE_GROUP_BITS, qualify=45)
         self._pipe = pipe  # for a formal bench: pipe.copies_agree()
         reg = pipe.reg
 
@@ -298,9 +302,7 @@ class Lighting(wiring.Component):
                 m.d.sync += pay1.eq(self.i.payload)
         first = carry(round1 == 0, 1, "first")
         last = carry(last1, 1, "last")
-        # output handshake: only last rounds are outputs; others leave silently
-        m.d.comb += [self.o.valid.eq(po.valid & last.at(L)),
-                     po.ready.eq(self.o.ready | ~last.at(L))]
+        m.d.comb += pipe.qualifier.eq(last.at(45))
         mat = carry(pay1.material, 1, "mat")
 
         # ---- shared normalisers, from stage 1 to 13 (then one more register)

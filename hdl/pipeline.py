@@ -55,6 +55,12 @@ class StallPipeline:
         registers of :meth:`reg`, :meth:`mul` (both operands and the product) and
         :meth:`rom` (the word) fill the groups in the order they are built; a register
         built around the pipeline takes its enable from :meth:`enable`.
+    qualify : int, optional
+        A stage index k (into ``valid``): a pipeline whose later stages carry only some
+        of its items. Stage k's valid bit is then stage k - 1's AND ``qualifier``, a
+        signal the unit drives with a value of stage k - 1 (the lighting stage: only a
+        pixel's last round goes past its accumulators). An item so dropped still
+        advances; it just no longer holds the pipeline when ``o`` is not ready.
 
     Members
     -------
@@ -64,14 +70,19 @@ class StallPipeline:
         The valid bit of each stage (the first copy's).
     """
 
-    def __init__(self, m, i, o, latency: int, *, platform=None, group_bits=None):
+    def __init__(self, m, i, o, latency: int, *, platform=None, group_bits=None,
+                 qualify=None):
         if latency < 1:
             raise ValueError(f"latency must be at least 1, not {latency}")
         if group_bits is not None and group_bits < 1:
             raise ValueError(f"group_bits must be at least 1, not {group_bits}")
+        if qualify is not None and not 1 <= qualify < latency:
+            raise ValueError(f"qualify must be a stage index in [1, {latency}), "
+                             f"not {qualify}")
         self.m = m
         self.platform = platform
-        self.latency, self.group_bits = latency, group_bits
+        self.latency, self.group_bits, self.qualify = latency, group_bits, qualify
+        self.qualifier = Signal(name="qualifier") if qualify is not None else None
         self._i_valid, self._o_ready = i.valid, o.ready
         self.en = Signal()
         self.valid = Signal(latency)
@@ -81,9 +92,16 @@ class StallPipeline:
             o.valid.eq(self.valid[-1]),
         ]
         with m.If(self.en):
-            m.d.sync += self.valid.eq(Cat(i.valid, self.valid[:-1]))
+            m.d.sync += self.valid.eq(self._shifted(self.valid))
         self._copies = [(self.en, self.valid)]
         self._group_fill = 0
+
+    def _shifted(self, valid) -> Value:
+        """A valid chain's next value when the pipeline advances."""
+        if self.qualify is None:
+            return Cat(self._i_valid, valid[:-1])
+        q = self.qualify
+        return Cat(self._i_valid, valid[:q - 1], valid[q - 1] & self.qualifier, valid[q:-1])
 
     def enable(self, bits: int) -> Signal:
         """The enable for ``bits`` more register bits: the current group's copy, or a
@@ -97,7 +115,7 @@ class StallPipeline:
             # the rule of the first copy, from this copy's own valid chain
             self.m.d.comb += en.eq(~valid[-1] | self._o_ready)
             with self.m.If(en):
-                self.m.d.sync += valid.eq(Cat(self._i_valid, valid[:-1]))
+                self.m.d.sync += valid.eq(self._shifted(valid))
             self._copies.append((en, valid))
             self._group_fill = 0
         self._group_fill += bits

@@ -144,3 +144,11 @@ def test_stall_pipeline_rejects_empty_groups():
     dut = _Grouped(None)
     with pytest.raises(ValueError, match="group_bits must be at least 1, not 0"):
         StallPipeline(Module(), dut.i, dut.o, 3, group_bits=0)
+
+
+@pytest.mark.parametrize("qualify", [0, 6, -1])
+def test_stall_pipeline_rejects_a_qualify_stage_outside_it(qualify):
+    dut = _Grouped(None)
+    want = rf"qualify must be a stage index in \[1, 6\), not {qualify}"
+    with pytest.raises(ValueError, match=want):
+        StallPipeline(Module(), dut.i, dut.o, 6, qualify=qualify)
