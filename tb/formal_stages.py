@@ -619,16 +619,21 @@ def rasterizer_flow(b: Bench) -> None:
     b.cover(_accepted(i) & r.busy & o.valid, "rasterizer: a record taken while emitting")
 
 
-class RasterizerCopies(wiring.Component):
-    """A rasterizer with one more output, ``copies_agree``: every copy of its control
-    state (``Rasterizer.control_copies``, one per group of registers it drives) holds
-    the value of the first (a bench sees only the ports of its design)."""
+class _CopiesAgree(wiring.Component):
+    """``inner`` with its ports and one more output, ``copies_agree``, which a subclass
+    drives (a bench sees only the ports of its design)."""
 
     def __init__(self, inner):
         self.inner, self.params, self.latency = inner, inner.params, inner.latency
         members = dict(inner.signature.members)
         members["copies_agree"] = wiring.Out(1)
         super().__init__(members)
+
+
+class RasterizerCopies(_CopiesAgree):
+    """A rasterizer whose ``copies_agree`` says that every copy of its control state
+    (``Rasterizer.control_copies``, one per group of registers it drives) holds the
+    value of the first."""
 
     def elaborate(self, platform):
         m = Module()
@@ -658,17 +663,11 @@ def rasterizer_x_range(b: Bench) -> None:
 
 # --------------------------------------------------------------------- lighting
 
-class PipelineCopies(wiring.Component):
+class PipelineCopies(_CopiesAgree):
     """A unit built on a ``StallPipeline`` with copies of its enable (``group_bits``),
-    with one more output, ``copies_agree``: every copy's valid chain holds the first's
+    whose ``copies_agree`` says that every copy's valid chain holds the first's
     (``StallPipeline.copies_agree``). The pipeline is built when the unit elaborates,
     so this wrapper elaborates it itself and reads the pipeline (``inner._pipe``)."""
-
-    def __init__(self, inner):
-        self.inner, self.params, self.latency = inner, inner.params, inner.latency
-        members = dict(inner.signature.members)
-        members["copies_agree"] = wiring.Out(1)
-        super().__init__(members)
 
     def elaborate(self, platform):
         m = Module()
