@@ -930,7 +930,8 @@ STAGE_CHECKS: tuple[Check, ...] = (
           _stage_latency("lighting") + 2 + _LIGHTING_SETTLE,
           induction=2,
           make=lambda **kw: PipelineCopies(stage("lighting", **kw)), long=True,
-          note="48 s (the whole datapath in the induction)"),
+          note="128 CPU s at fbb4ee0, the copies of the enable with it (the whole "
+               "datapath in the induction; 48 s before the copies)"),
     Check("lighting.copies_agree", "lighting", (copies_agree,), 2, induction=1,
           smtbmc_args=CONTROL_ARGS, make=lambda **kw: PipelineCopies(stage("lighting", **kw))),
     # (the schedule takes its first pixel STATE_SETTLE clocks after reset)
