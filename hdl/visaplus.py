@@ -10,8 +10,8 @@ way, so the two frames are equal bit for bit):
 Each stage after the perspective unit is a ``FragmentStage``: it takes its fields from
 the fragment by name and the rest travel around it (a delay line on the unit's own
 enable, or for the variable-rate lighting stage a FIFO). A skid buffer
-(``hdl/skid.py``) stands before each stage up to the lighting stage, so that no ready
-path runs through more than one stage's enable. The maps, the depth buffer
+(``hdl/skid.py``) stands before each of them, so that no ready path runs through more
+than one stage's enable. The maps, the depth buffer
 and the frame buffer are outside the core, behind memory ports (the paper's separate
 memory chips); ``VisaPlusSim`` adds them as memories, a loader and a scan-out, for
 simulation.
@@ -51,13 +51,14 @@ LIGHTING_FIFO_DEPTH = 64
 SHADING_UNITS = ("bump", "reflect", "texture", "environment", "diffuse", "specular",
                  "lighting", "blend", "framebuffer")
 
-#: The stages with a skid buffer before them. Without them the lighting stage's
-#: ``i.ready`` (one pixel in K clocks) reached the enable of every stage before it in
-#: one combinational chain across the die (nextpnr's estimate for the placed pipeline:
-#: 22.7 MHz). After the lighting stage no skid is needed: the pipeline's output is
-#: always ready (``VisaPlusSim``), so blend and the frame buffer never stall.
+#: The stages with a skid buffer before them: every stage after the perspective unit.
+#: Without them the lighting stage's ``i.ready`` (one pixel in K clocks) reached the
+#: enable of every stage before it in one combinational chain across the die (nextpnr's
+#: estimate for the placed pipeline: 22.7 MHz; with skids up to the lighting stage,
+#: 57.8). The pipeline's output may stall too (``VisaPlusSim``'s is always ready, a
+#: memory port need not be), so blend and the frame buffer have theirs.
 SKID_BEFORE = ("bump", "reflect", "texture", "environment", "diffuse", "specular",
-               "lighting")
+               "lighting", "blend", "framebuffer")
 
 
 def build_unit(name: str, params: PipelineParams):
