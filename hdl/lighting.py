@@ -34,7 +34,7 @@ __all__ = ["LIGHTING_LATENCY", "LIGHT_LAYOUT", "MATERIAL_LAYOUT", "Lighting", "r
 
 #: Register stages of the lighting pipeline (a pixel's result leaves LIGHTING_LATENCY +
 #: K - 1 enabled clocks after it was accepted, K = its rounds).
-LIGHTING_LATENCY = 51
+LIGHTING_LATENCY = 52
 
 #: Register bits per copy of the stall enable (``StallPipeline``'s ``group_bits``): one
 #: enable net to the whole stage (some 13,000 register bits with the multipliers' at
@@ -145,7 +145,7 @@ class Lighting(wiring.Component):
     clocks, issuing one round per clock, with ``i.ready`` low for the first K - 1. The
     rounds' contributions are summed over the channels and accumulated over the rounds;
     only the last round leaves as an output. Throughput one pixel per K clocks (K = 1:
-    one per clock) when ``o`` is not stalled; latency LIGHTING_LATENCY + K - 1 = 50 + K
+    one per clock) when ``o`` is not stalled; latency LIGHTING_LATENCY + K - 1 = 51 + K
     enabled clocks. K at C = 2: 8 local lights 4 clocks, 4 spot lights 4, 1 or 2 local
     lights 1; reflectance mode always 1.
 
@@ -155,25 +155,26 @@ class Lighting(wiring.Component):
 
         1       issue: pixel register, round counter, slot (light, phase) per channel
         1-14    N^ = N'/|N'|, R^ = R/|R| (normalisers, S1.16)            7 + 7
-        2       L = Lpos - P (local) or Lpos (directional), 19 bits
-        2-15    L^, |L|, |L|^2 per channel (normaliser with length)      8 / channel
-        16-19   L^.N^, L^.R^ (phase 1) or L^.S (phase 0)                 6 / channel
-        16-19   k1|L|, k2|L|^2 (shift, saturate), q = k0 + T1 + T2      2 / channel
-        20      diff, q, c (the DirectPhong x before rounding); 21: x, n, spot cone
-        22-34   x^n (DirectPhong): spec or spot factor                   4 / channel
-        21-23   q normalised to 24 bits
-        24-29   1/Q (reciprocal divider)                                 1 / channel
-        30, 31  att = 1/q in UQ4.14 (1.0 for directional lights)
-        35-37   f = att * spot (spot factor register of phase 0)         1 / channel
-        38-40   f diff, f spec, f * light ambient                       5 / channel
-        41-43   f diff * light diffuse, f spec * light specular         6 / channel
-        44      sum over the channels
-        45      accumulate over the rounds (saturating, UQ8.20); from 46 on only a
+        2       the slot's light position (a multiplexer of the state's copy)
+        3       L = Lpos - P (local) or Lpos (directional), 19 bits
+        3-16    L^, |L|, |L|^2 per channel (normaliser with length)      8 / channel
+        17-20   L^.N^, L^.R^ (phase 1) or L^.S (phase 0)                 6 / channel
+        17-20   k1|L|, k2|L|^2 (shift, saturate), q = k0 + T1 + T2      2 / channel
+        21      diff, q, c (the DirectPhong x before rounding); 22: x, n, spot cone
+        23-35   x^n (DirectPhong): spec or spot factor                   4 / channel
+        22-24   q normalised to 24 bits
+        25-30   1/Q (reciprocal divider)                                 1 / channel
+        31, 32  att = 1/q in UQ4.14 (1.0 for directional lights)
+        36-38   f = att * spot (spot factor register of phase 0)         1 / channel
+        39-41   f diff, f spec, f * light ambient                       5 / channel
+        42-44   f diff * light diffuse, f spec * light specular         6 / channel
+        45      sum over the channels
+        46      accumulate over the rounds (saturating, UQ8.20); from 47 on only a
                 pixel's last round is valid
-        46      round to the UQ4.14 operands
-        47, 48  * material ambient, diffuse, specular                    9
-        49, 50  + emission
-        51      round and saturate to COLOR
+        47      round to the UQ4.14 operands
+        48, 49  * material ambient, diffuse, specular                    9
+        50, 51  + emission
+        52      round and saturate to COLOR
 
     Resources at the defaults (C = 2): 89 multipliers, every operand at most 18 bits
     (``LightingParams.multiplier_count``: 23 shared, the N' and R normalisers 7 each and
@@ -182,7 +183,7 @@ class Lighting(wiring.Component):
     C = 4: 155, C = 8: 287. ROM (``LightingParams.rom_bits``) 154,112 bits: two shared
     normaliser tables of 18,944 bits and per channel a normaliser table (18,944), the
     DirectPhong tables (19,712) and the reciprocal table (19,456). Pipeline registers
-    carry the fragment's cube colours (48 bits) and indices to stage 35-37; the state
+    carry the fragment's cube colours (48 bits) and indices to stage 36-38; the state
     is read through multiplexers indexed by the light and material indices (the light
     positions from a copy of the state that loads every clock). The stall enable is
     held in copies, one per LIGHTING_ENABLE_GROUP_BITS = 1,024 register bits, each
@@ -216,11 +217,11 @@ class Lighting(wiring.Component):
         C = p.light_channels
         L = self.latency
         pi = _End("pipe_i")
-        # only a pixel's last round is valid past the accumulators (stage 46 on): the
+        # only a pixel's last round is valid past the accumulators (stage 47 on): the
         # others leave silently, and the enable is the plain ~o.valid | o.ready of
         # registers of the stage's own group (not behind a shared "last" register)
         pipe = StallPipeline(m, pi, self.o, L, platform=platform,
-                             group_bits=LIGHTING_ENABLE_GROUP_BITS, qualify=45)
+                             group_bits=LIGHTING_ENABLE_GROUP_BITS, qualify=46)
         self._pipe = pipe  # for a formal bench: pipe.copies_agree()
         reg = pipe.reg
 
@@ -302,83 +303,83 @@ class Lighting(wiring.Component):
                 m.d.sync += pay1.eq(self.i.payload)
         first = carry(round1 == 0, 1, "first")
         last = carry(last1, 1, "last")
-        m.d.comb += pipe.qualifier.eq(last.at(45))
+        m.d.comb += pipe.qualifier.eq(last.at(46))
         mat = carry(pay1.material, 1, "mat")
 
-        # ---- shared normalisers, from stage 1 to 13 (then one more register)
+        # ---- shared normalisers, from stage 1 to 13 (then two more registers)
         nh = normalize_stages(m, pipe, [pay1.nx, pay1.ny, pay1.nz], p.norm_n, prefix="nrm_n")
         rh = normalize_stages(m, pipe, [pay1.rx, pay1.ry, pay1.rz], p.norm_r, prefix="nrm_r")
         assert NORMALIZE_LATENCY == 13
-        nh15 = [reg(u, name=f"nh{a}15") for a, u in zip("xyz", nh["u"], strict=True)]
-        rh15 = [reg(u, name=f"rh{a}15") for a, u in zip("xyz", rh["u"], strict=True)]
+        nh16 = [pipe.delay(u, 2, name=f"nh{a}") for a, u in zip("xyz", nh["u"], strict=True)]
+        rh16 = [pipe.delay(u, 2, name=f"rh{a}") for a, u in zip("xyz", rh["u"], strict=True)]
 
-        sums = {key: [[] for _ in range(3)] for key in "ADS"}  # stage 43 terms
+        sums = {key: [[] for _ in range(3)] for key in "ADS"}  # stage 44 terms
         for c in range(C):
-            self._channel(m, pipe, c, slots[c], round_next, pay1, mat, nh15, rh15, sums,
+            self._channel(m, pipe, c, slots[c], round_next, pay1, mat, nh16, rh16, sums,
                           carry)
 
-        # ---- 44: sum over the channels (< C 2**25 <= 2**28); beside it the reflectance
+        # ---- 45: sum over the channels (< C 2**25 <= 2**28); beside it the reflectance
         # mode's start value, the cube colour x/255 in UQ1.16 -> UQ.20 (its own carry
         # chain, a clock before the accumulator's)
-        tot44 = {key: [reg(sum(terms[1:], terms[0]), name=f"tot{key}{j}44",
+        tot45 = {key: [reg(sum(terms[1:], terms[0]), name=f"tot{key}{j}45",
                            shape=unsigned(ACC_BITS))
                        for j, terms in enumerate(sums[key])] for key in "ADS"}
         pay = carry(Cat(pay1.dr, pay1.dg, pay1.db, pay1.sr, pay1.sg, pay1.sb), 1, "cube")
-        cube43 = pay.at(43)
-        # ---- 45: accumulate over the rounds; a pixel's rounds are consecutive here
-        acc45 = {}
+        cube44 = pay.at(44)
+        # ---- 46: accumulate over the rounds; a pixel's rounds are consecutive here
+        acc46 = {}
         for key in "ADS":
-            acc45[key] = []
+            acc46[key] = []
             for j in range(3):
                 if key == "A":  # global ambient, UQ1.11 -> UQ.20
                     init = self.global_ambient[j] << (ACC_FRAC - COLOR.frac)
                 else:
-                    x = cube43[8 * (j + (3 if key == "S" else 0)):][:8]
+                    x = cube44[8 * (j + (3 if key == "S" else 0)):][:8]
                     init = reg(Mux(self.mode, ((x << 8) + x + x[7]) << (ACC_FRAC - 16), 0),
-                               name=f"init{key}{j}44")
-                acc = Signal(unsigned(ACC_BITS), name=f"acc{key}{j}45")
-                total = Signal(unsigned(ACC_BITS + 1), name=f"accsum{key}{j}44")
-                m.d.comb += total.eq(Mux(first.at(44), init, acc) + tot44[key][j])
-                clamped, _ = saturate(m, total, _ACC, f"accsat{key}{j}44")
-                with m.If(pipe.enable(ACC_BITS) & pipe.valid[43]):
+                               name=f"init{key}{j}45")
+                acc = Signal(unsigned(ACC_BITS), name=f"acc{key}{j}46")
+                total = Signal(unsigned(ACC_BITS + 1), name=f"accsum{key}{j}45")
+                m.d.comb += total.eq(Mux(first.at(45), init, acc) + tot45[key][j])
+                clamped, _ = saturate(m, total, _ACC, f"accsat{key}{j}45")
+                with m.If(pipe.enable(ACC_BITS) & pipe.valid[44]):
                     m.d.sync += acc.eq(clamped)
-                acc45[key].append(acc)
-        # ---- 46: operands, rounded to UQ4.14 and saturated
+                acc46[key].append(acc)
+        # ---- 47: operands, rounded to UQ4.14 and saturated
         sh = ACC_FRAC - OPERAND.frac
-        op46 = {key: [reg(saturate(m, round_shift(a, sh), OPERAND, f"op{key}{j}45")[0],
-                          name=f"op{key}{j}46") for j, a in enumerate(acc45[key])]
+        op47 = {key: [reg(saturate(m, round_shift(a, sh), OPERAND, f"op{key}{j}46")[0],
+                          name=f"op{key}{j}47") for j, a in enumerate(acc46[key])]
                 for key in "ADS"}
-        # ---- 47, 48: the material products (12 x 18 unsigned), the record chosen at 46
+        # ---- 48, 49: the material products (12 x 18 unsigned), the record chosen at 47
         # into the multipliers' registers
-        mrec = record_mux(mats, mat.at(46))
-        pa48, pd48, ps48 = ([pipe.mul(getattr(mrec, f)[j], op46[key][j], name=f"p{key}{j}48")
+        mrec = record_mux(mats, mat.at(47))
+        pa49, pd49, ps49 = ([pipe.mul(getattr(mrec, f)[j], op47[key][j], name=f"p{key}{j}49")
                              for j in range(3)]
                             for f, key in (("ambient", "A"), ("diffuse", "D"),
                                            ("specular", "S")))
-        em48 = [pipe.delay(reg(mrec.emission[j], name=f"em{j}47"), 1, name=f"em{j}")
+        em49 = [pipe.delay(reg(mrec.emission[j], name=f"em{j}48"), 1, name=f"em{j}")
                 for j in range(3)]
-        # ---- 49, 50: base = emission + ambient A + diffuse D, exact at 25 fraction bits.
+        # ---- 50, 51: base = emission + ambient A + diffuse D, exact at 25 fraction bits.
         # Emission has no bits below OPERAND.frac: added above them, a second, short
         # carry chain, in the next clock (as one three-operand sum Yosys builds an adder
         # tree in LUTs)
-        b50 = []
+        b51 = []
         for j in range(3):
-            ad49 = reg(pa48[j] + pd48[j], name=f"ad{j}49",
+            ad50 = reg(pa49[j] + pd49[j], name=f"ad{j}50",
                        shape=unsigned(COLOR.width + OPERAND.width + 1))
-            em49 = reg(em48[j], name=f"em{j}49")
-            b50.append(reg(Cat(ad49[:OPERAND.frac], ad49[OPERAND.frac:] + em49),
-                           name=f"b{j}50", shape=unsigned(COLOR.width + OPERAND.width + 2)))
-        s50 = [pipe.delay(ps48[j], 2, name=f"s{j}50") for j in range(3)]
-        # ---- 51: round half up to COLOR, saturate
+            em50 = reg(em49[j], name=f"em{j}50")
+            b51.append(reg(Cat(ad50[:OPERAND.frac], ad50[OPERAND.frac:] + em50),
+                           name=f"b{j}51", shape=unsigned(COLOR.width + OPERAND.width + 2)))
+        s51 = [pipe.delay(ps49[j], 2, name=f"s{j}51") for j in range(3)]
+        # ---- 52: round half up to COLOR, saturate
         for j, ch in enumerate("rgb"):
-            for name, v in ((f"base_{ch}", b50[j]), (f"spec_{ch}", s50[j])):
-                out = reg(saturate(m, round_shift(v, OPERAND.frac), COLOR, f"{name}50")[0],
-                          name=f"{name}51")
+            for name, v in ((f"base_{ch}", b51[j]), (f"spec_{ch}", s51[j])):
+                out = reg(saturate(m, round_shift(v, OPERAND.frac), COLOR, f"{name}51")[0],
+                          name=f"{name}52")
                 m.d.comb += self.o.payload[name].eq(out)
         return m
 
-    def _channel(self, m, pipe, c, chan, round_next, pay1, mat, nh15, rh15, sums, carry):
-        """Channel ``c``: its slot at stage 1, then everything up to the stage-43 terms."""
+    def _channel(self, m, pipe, c, chan, round_next, pay1, mat, nh16, rh16, sums, carry):
+        """Channel ``c``: its slot at stage 1, then everything up to the stage-44 terms."""
         p = self.params
         C, V = p.light_channels, p.vec_frac
         reg = pipe.reg
@@ -420,10 +421,12 @@ class Lighting(wiring.Component):
             stage's limit)."""
             return reg(getattr(rec(stage - 1), name), name=f"{pre}_{name}{stage}")
 
-        # ---- 2: L = Lpos - P (19 bits: the difference of two 18-bit codes) or the
-        # directional light's VECTOR code. The positions from a copy of the state's that
-        # loads every clock (within STATE_SETTLE), which the placer can put by the
-        # multiplexer: from the state's own registers the route was the stage's limit
+        # ---- 2: the slot's light position (and whether the light is directional); 3:
+        # L = Lpos - P (19 bits: the difference of two 18-bit codes) or the directional
+        # light's VECTOR code. The positions from a copy of the state's that loads every
+        # clock (within STATE_SETTLE), which the placer can put by the multiplexer: from
+        # the state's own registers the route was the stage's limit, and then the
+        # multiplexer and the subtraction in one clock
         near = []
         for t, light in enumerate(chan_lights):
             copy = Signal(data.StructLayout({"directional": 1,
@@ -435,69 +438,72 @@ class Lighting(wiring.Component):
         # Each axis's multiplexer reads its own copy of the slot index (with the
         # slot, on an enable copy of its own, so that Yosys keeps the copies): one
         # index register drove the selects of all three (some 400 LUT inputs)
-        lv2 = []
+        lv3 = []
         for j, (a, pos) in enumerate(zip("xyz", (pay1.px, pay1.py, pay1.pz), strict=True)):
             pipe.new_group()
             t_axis = Signal.like(t1, name=f"{pre}_t1{a}")
             with m.If(pipe.enable(len(t1))):
                 m.d.sync += t_axis.eq(Cat(*t_bits))
             r1 = record_mux(near, t_axis)
-            lv2.append(reg(Mux(r1.directional, r1.position[j], r1.position[j] - pos),
-                           name=f"{pre}_l{a}2", shape=signed(p.norm_l.width)))
-        # ---- 2-15: L^ (S1.V), |L| and |L|^2
-        ln = normalize_stages(m, pipe, lv2, p.norm_l, prefix=f"{pre}_nrm_l")
+            lpos2 = reg(r1.position[j], name=f"{pre}_lpos{a}2")
+            dir2 = reg(r1.directional, name=f"{pre}_dir{a}2")
+            pos2 = reg(pos, name=f"{pre}_p{a}2")
+            lv3.append(reg(Mux(dir2, lpos2, lpos2 - pos2), name=f"{pre}_l{a}3",
+                           shape=signed(p.norm_l.width)))
+        # ---- 3-16: L^ (S1.V), |L| and |L|^2
+        ln = normalize_stages(m, pipe, lv3, p.norm_l, prefix=f"{pre}_nrm_l")
         lh = ln["u"]
-        # ---- 16, 17: dot-product terms, 18 x 18 signed; phase 0 dots L^ with the spot
+        # ---- 17, 18: dot-product terms, 18 x 18 signed; phase 0 dots L^ with the spot
         # direction S (S1.14, aligned to S1.V), phase 1 with R^ (every product here and
         # below ``pipe.mul``: on ECP5 a MULT18X18D with its input and output registers)
-        r15 = rec(15)
-        sp15 = sp.at(15)
-        other = [Mux(sp15, Cat(Const(0, V - VECTOR.frac), r15.spot_direction[j]).as_signed(),
-                     rh15[j]) for j in range(3)]
-        pn17 = [pipe.mul(lh[j], nh15[j], name=f"{pre}_pn{j}17") for j in range(3)]
-        pa17 = [pipe.mul(lh[j], other[j].as_signed(), name=f"{pre}_pa{j}17")
+        r16 = rec(16)
+        sp16 = sp.at(16)
+        other = [Mux(sp16, Cat(Const(0, V - VECTOR.frac), r16.spot_direction[j]).as_signed(),
+                     rh16[j]) for j in range(3)]
+        pn18 = [pipe.mul(lh[j], nh16[j], name=f"{pre}_pn{j}18") for j in range(3)]
+        pa18 = [pipe.mul(lh[j], other[j].as_signed(), name=f"{pre}_pa{j}18")
                 for j in range(3)]
         # attenuation terms: k1_mant x len_mant and k2_mant x sq_mant, 16 x 18 unsigned;
         # right shifts r = shift - exponent (r <= 0: the term saturates q)
-        p1_17 = pipe.mul(r15.k1_mant, ln["len_mant"], name=f"{pre}_p1_17")
-        p2_17 = pipe.mul(r15.k2_mant, ln["sq_mant"], name=f"{pre}_p2_17")
-        r1_17 = reg(field(16, "k1_shift") - pipe.delay(ln["len_exp"], 1, name=f"{pre}_le"),
-                    name=f"{pre}_r1_17", shape=signed(8))
-        r2_17 = reg(field(16, "k2_shift") - pipe.delay(ln["sq_exp"], 1, name=f"{pre}_se"),
-                    name=f"{pre}_r2_17", shape=signed(8))
-        # ---- 18: partial sums of the dots; the shifted terms with one rounding bit
-        pn18 = [reg(pn17[0] + pn17[1], name=f"{pre}_pn01_18"), reg(pn17[2], name=f"{pre}_pn2_18")]
-        pa18 = [reg(pa17[0] + pa17[1], name=f"{pre}_pa01_18"), reg(pa17[2], name=f"{pre}_pa2_18")]
-        tw = p1_17.shape().width + 1
-        t18, sat18 = [], []
-        for k, (prod, r) in enumerate(((p1_17, r1_17), (p2_17, r2_17))):
-            t18.append(reg(((prod << 1) >> r.as_unsigned()[:6])[:tw], name=f"{pre}_t{k}18",
+        p1_18 = pipe.mul(r16.k1_mant, ln["len_mant"], name=f"{pre}_p1_18")
+        p2_18 = pipe.mul(r16.k2_mant, ln["sq_mant"], name=f"{pre}_p2_18")
+        r1_18 = reg(field(17, "k1_shift") - pipe.delay(ln["len_exp"], 1, name=f"{pre}_le"),
+                    name=f"{pre}_r1_18", shape=signed(8))
+        r2_18 = reg(field(17, "k2_shift") - pipe.delay(ln["sq_exp"], 1, name=f"{pre}_se"),
+                    name=f"{pre}_r2_18", shape=signed(8))
+        # ---- 19: partial sums of the dots; the shifted terms with one rounding bit
+        pn19 = [reg(pn18[0] + pn18[1], name=f"{pre}_pn01_19"), reg(pn18[2], name=f"{pre}_pn2_19")]
+        pa19 = [reg(pa18[0] + pa18[1], name=f"{pre}_pa01_19"), reg(pa18[2], name=f"{pre}_pa2_19")]
+        tw = p1_18.shape().width + 1
+        t19, sat19 = [], []
+        for k, (prod, r) in enumerate(((p1_18, r1_18), (p2_18, r2_18))):
+            t19.append(reg(((prod << 1) >> r.as_unsigned()[:6])[:tw], name=f"{pre}_t{k}19",
                            shape=unsigned(tw)))
-            sat18.append(reg((r <= 0) & (prod != 0), name=f"{pre}_sat{k}18"))
-        # ---- 19: dots exact at 2V fraction bits; T1 + T2 rounded. (t + 1) >> 1 is
+            sat19.append(reg((r <= 0) & (prod != 0), name=f"{pre}_sat{k}19"))
+        # ---- 20: dots exact at 2V fraction bits; T1 + T2 rounded. (t + 1) >> 1 is
         # (t >> 1) + t[0]: the two low bits are carry-ins, T1's here and T2's in q, not
         # two incrementers
-        dn19 = reg(pn18[0] + pn18[1], name=f"{pre}_dn19", shape=signed(2 * V + 6))
-        da19 = reg(pa18[0] + pa18[1], name=f"{pre}_da19", shape=signed(2 * V + 6))
-        t19 = reg((t18[0] >> 1) + (t18[1] >> 1) + t18[0][0], name=f"{pre}_t19",
+        dn20 = reg(pn19[0] + pn19[1], name=f"{pre}_dn20", shape=signed(2 * V + 6))
+        da20 = reg(pa19[0] + pa19[1], name=f"{pre}_da20", shape=signed(2 * V + 6))
+        t20 = reg((t19[0] >> 1) + (t19[1] >> 1) + t19[0][0], name=f"{pre}_t20",
                   shape=unsigned(tw))
-        tc19 = reg(t18[1][0], name=f"{pre}_tc19")
-        sat19 = reg(sat18[0] | sat18[1], name=f"{pre}_sat19")
-        # ---- 20: diff, q, and c for the DirectPhong operand and the cone compare; 21:
+        tc20 = reg(t19[1][0], name=f"{pre}_tc20")
+        sat20 = reg(sat19[0] | sat19[1], name=f"{pre}_sat20")
+        # ---- 21: diff, q, and c for the DirectPhong operand and the cone compare; 22:
         # those two (each a carry chain behind c's)
         # Every use of a dot d (c = -dS or dR, dN) reads only hi = d >> (V - 1) and
         # whether d is 0: round(d / 2**V) = (hi + 1) >> 1, and the cone threshold
         # cos_cutoff 2**(2V - 15) is a multiple of 2**(V - 1). So c is negated at hi's width,
         # -d >> (V - 1) = ~(d >> (V - 1)) + (d's low V - 1 bits all 0), and the chains
         # span V + 8 bits, not 2V + 7.
-        r19 = rec(19)
-        sp19 = sp.at(19)
+        r20 = rec(20)
+        sp20 = sp.at(20)
         hw = 2 * V + 7 - (V - 1)
-        ahi = Signal(signed(hw), name=f"{pre}_ahi19")
-        m.d.comb += ahi.eq(da19 >> (V - 1))
-        chi = reg(Mux(sp19, ~ahi, ahi) + (sp19 & ~da19[:V - 1].any()), name=f"{pre}_chi20",
+        ahi = Signal(signed(hw), name=f"{pre}_ahi20")
+        m.d.comb += ahi.eq(da20 >> (V - 1))
+        chi = reg(Mux(sp20, ~ahi, ahi) + (sp20 & ~da20[:V - 1].any()), name=f"{pre}_chi21",
                   shape=signed(hw))
-        nza20 = reg(da19.any(), name=f"{pre}_nza20")
+        nza21 = reg(da20.any(), name=f"{pre}_nza21")
 
         def unit(hi, nonzero, name):  # clamp(round(d / 2**V), 0, 1.0) in UQ1.V; and d > 0
             pos = Signal(name=f"{pre}_{name}_pos")
@@ -508,83 +514,83 @@ class Lighting(wiring.Component):
             m.d.comb += r.eq((hi[:V + 2] + 1) >> 1)
             return Mux(pos, Mux(over, 1 << V, r), 0), pos
 
-        xval, _ = unit(chi, nza20, "x")
-        x21 = reg(xval, name=f"{pre}_x21", shape=unsigned(V + 1))
-        n20 = reg(Mux(sp19, r19.spot_exponent, record_mux(mats, mat.at(19)).shininess),
-                  name=f"{pre}_n20")
-        n21 = reg(n20, name=f"{pre}_n21")
-        cone21 = reg((chi >> (V + 1 - COS.frac)) >= field(20, "spot_cos_cutoff"),
-                     name=f"{pre}_cone21")
-        dval, dpos = unit(dn19 >> (V - 1), dn19.any(), "d")
-        diff20 = reg(dval, name=f"{pre}_diff20", shape=unsigned(V + 1))
-        dpos20 = reg(dpos, name=f"{pre}_dpos20")
-        qsum = Signal(unsigned(tw + 2), name=f"{pre}_qsum19")
-        m.d.comb += qsum.eq(field(19, "k0") + t19 + tc19)
-        qsat, _ = saturate(m, qsum, Q_FORMAT, f"{pre}_qsat19")
-        q20 = reg(Mux(sat19, Q_FORMAT.max_code, qsat), name=f"{pre}_q20")
-        # ---- 22-34: x^n, the specular term (phase 1) or the spot factor (phase 0)
-        y34, _ = phong_stages(m, pipe, x21, n21, p.phong, prefix=f"{pre}_phong")
-        assert 21 + PHONG_LATENCY == 34
-        # ---- 21-23: q normalised to the divider's 24 bits (the top bit set, q > 0)
-        q21 = reg(q20, name=f"{pre}_q21")
-        lz22 = reg(leading_zeros(m, q21, name=f"{pre}_qlz21"), name=f"{pre}_qlz22")
+        xval, _ = unit(chi, nza21, "x")
+        x22 = reg(xval, name=f"{pre}_x22", shape=unsigned(V + 1))
+        n21 = reg(Mux(sp20, r20.spot_exponent, record_mux(mats, mat.at(20)).shininess),
+                  name=f"{pre}_n21")
+        n22 = reg(n21, name=f"{pre}_n22")
+        cone22 = reg((chi >> (V + 1 - COS.frac)) >= field(21, "spot_cos_cutoff"),
+                     name=f"{pre}_cone22")
+        dval, dpos = unit(dn20 >> (V - 1), dn20.any(), "d")
+        diff21 = reg(dval, name=f"{pre}_diff21", shape=unsigned(V + 1))
+        dpos21 = reg(dpos, name=f"{pre}_dpos21")
+        qsum = Signal(unsigned(tw + 2), name=f"{pre}_qsum20")
+        m.d.comb += qsum.eq(field(20, "k0") + t20 + tc20)
+        qsat, _ = saturate(m, qsum, Q_FORMAT, f"{pre}_qsat20")
+        q21 = reg(Mux(sat20, Q_FORMAT.max_code, qsat), name=f"{pre}_q21")
+        # ---- 23-35: x^n, the specular term (phase 1) or the spot factor (phase 0)
+        y35, _ = phong_stages(m, pipe, x22, n22, p.phong, prefix=f"{pre}_phong")
+        assert 22 + PHONG_LATENCY == 35
+        # ---- 22-24: q normalised to the divider's 24 bits (the top bit set, q > 0)
         q22 = reg(q21, name=f"{pre}_q22")
+        lz23 = reg(leading_zeros(m, q22, name=f"{pre}_qlz22"), name=f"{pre}_qlz23")
+        q23 = reg(q22, name=f"{pre}_q23")
         drop = Q_FORMAT.width - p.recip.width
-        qn23 = reg((q22 << lz22)[drop:Q_FORMAT.width], name=f"{pre}_qn23",
+        qn24 = reg((q23 << lz23)[drop:Q_FORMAT.width], name=f"{pre}_qn24",
                    shape=unsigned(p.recip.width))
-        lz = carry(lz22, 22, f"{pre}_qlz")
-        # ---- 24-29: 1/Q = mant 2**-17 2**-shift; Q is normalised (or 0) already
-        mant29, shift29, zero29 = reciprocal_stages(m, pipe, qn23, p.recip,
+        lz = carry(lz23, 23, f"{pre}_qlz")
+        # ---- 25-30: 1/Q = mant 2**-17 2**-shift; Q is normalised (or 0) already
+        mant30, shift30, zero30 = reciprocal_stages(m, pipe, qn24, p.recip,
                                                     prefix=f"{pre}_recip", normalized=True)
-        assert 23 + RECIPROCAL_LATENCY == 29
-        # ---- 30, 31: att = mant 2**e, e = lz + offset - shift: e >= 1 saturates (mant >=
+        assert 24 + RECIPROCAL_LATENCY == 30
+        # ---- 31, 32: att = mant 2**e, e = lz + offset - shift: e >= 1 saturates (mant >=
         # 2**17); else round(mant >> -e), -e <= 24 + 5. The exponent, then the shift and
         # the rounding.
-        ne30 = reg(shift29 - lz.at(29) - p.att_exp_offset, name=f"{pre}_ne30",
+        ne31 = reg(shift30 - lz.at(30) - p.att_exp_offset, name=f"{pre}_ne31",
                    shape=signed(8))
-        mant30 = reg(mant29, name=f"{pre}_mant30")
-        zero30 = reg(zero29, name=f"{pre}_zero30")
-        dir30 = reg(rec(29).directional, name=f"{pre}_dir30")
-        att_r = (((mant30 << 1) >> ne30.as_unsigned()[:5]) + 1) >> 1
-        att31 = reg(Mux(dir30, 1 << ATT.frac,
-                        Mux(zero30 | (ne30 < 0), ATT.max_code, att_r)),
-                    name=f"{pre}_att31", shape=unsigned(ATT.width))
-        att34 = pipe.delay(att31, 3, name=f"{pre}_att")
-        # ---- 35, 36: the spot factor. A spot light's phase-0 slot leaves its c^e (or 0
-        # outside the cone) in spot_prev as it moves on from stage 34; its phase-1 slot
+        mant31 = reg(mant30, name=f"{pre}_mant31")
+        zero31 = reg(zero30, name=f"{pre}_zero31")
+        dir31 = reg(rec(30).directional, name=f"{pre}_dir31")
+        att_r = (((mant31 << 1) >> ne31.as_unsigned()[:5]) + 1) >> 1
+        att32 = reg(Mux(dir31, 1 << ATT.frac,
+                        Mux(zero31 | (ne31 < 0), ATT.max_code, att_r)),
+                    name=f"{pre}_att32", shape=unsigned(ATT.width))
+        att35 = pipe.delay(att32, 3, name=f"{pre}_att")
+        # ---- 36, 37: the spot factor. A spot light's phase-0 slot leaves its c^e (or 0
+        # outside the cone) in spot_prev as it moves on from stage 35; its phase-1 slot
         # is right behind it (the next enabled clock) and reads it into the multiplier's
-        # register. 37: the product rounded.
-        sp34 = sp.at(34)
-        cone34 = pipe.delay(cone21, 13, name=f"{pre}_cone")
+        # register. 38: the product rounded.
+        sp35 = sp.at(35)
+        cone35 = pipe.delay(cone22, 13, name=f"{pre}_cone")
         spot_prev = Signal(unsigned(16), name=f"{pre}_spot_prev")
-        with m.If(pipe.en & pipe.valid[33] & sp34):
-            m.d.sync += spot_prev.eq(Mux(cone34, y34, 0))
-        spot34 = Mux(rec(34).spot, spot_prev, 1 << 15)
-        live36 = pipe.delay(sv.at(34) & ~sp34, 2, name=f"{pre}_live")
-        f36 = pipe.mul(att34, spot34, name=f"{pre}_f36")
-        f37 = reg(Mux(live36, round_shift(f36, 15), 0), name=f"{pre}_f37",
+        with m.If(pipe.en & pipe.valid[34] & sp35):
+            m.d.sync += spot_prev.eq(Mux(cone35, y35, 0))
+        spot35 = Mux(rec(35).spot, spot_prev, 1 << 15)
+        live37 = pipe.delay(sv.at(35) & ~sp35, 2, name=f"{pre}_live")
+        f37 = pipe.mul(att35, spot35, name=f"{pre}_f37")
+        f38 = reg(Mux(live37, round_shift(f37, 15), 0), name=f"{pre}_f38",
                   shape=unsigned(ATT.width))
-        spec35 = reg(Mux(pipe.delay(dpos20, 14, name=f"{pre}_dpos"), y34, 0),
-                     name=f"{pre}_spec35")
-        spec37 = pipe.delay(spec35, 2, name=f"{pre}_spec")
-        diff37 = pipe.delay(diff20, 17, name=f"{pre}_diff")
-        # ---- 38-40: f diff, f spec (UQ4.14), f * light ambient (UQ.20): products, then
+        spec36 = reg(Mux(pipe.delay(dpos21, 14, name=f"{pre}_dpos"), y35, 0),
+                     name=f"{pre}_spec36")
+        spec38 = pipe.delay(spec36, 2, name=f"{pre}_spec")
+        diff38 = pipe.delay(diff21, 17, name=f"{pre}_diff")
+        # ---- 39-41: f diff, f spec (UQ4.14), f * light ambient (UQ.20): products, then
         # rounded
         sh = ATT.frac + COLOR.frac - ACC_FRAC
-        r37 = rec(37)
-        fd40 = reg(round_shift(pipe.mul(f37, diff37, name=f"{pre}_fd39"), V),
-                   name=f"{pre}_fd40", shape=unsigned(ATT.width))
-        fs40 = reg(round_shift(pipe.mul(f37, spec37, name=f"{pre}_fs39"), 15),
-                   name=f"{pre}_fs40", shape=unsigned(ATT.width))
-        a40 = [reg(round_shift(pipe.mul(f37, r37.ambient[j], name=f"{pre}_pa{j}39"), sh),
-                   name=f"{pre}_a{j}40") for j in range(3)]
-        # ---- 41-43: f diff * light diffuse, f spec * light specular
-        r40 = rec(40)
+        r38 = rec(38)
+        fd41 = reg(round_shift(pipe.mul(f38, diff38, name=f"{pre}_fd40"), V),
+                   name=f"{pre}_fd41", shape=unsigned(ATT.width))
+        fs41 = reg(round_shift(pipe.mul(f38, spec38, name=f"{pre}_fs40"), 15),
+                   name=f"{pre}_fs41", shape=unsigned(ATT.width))
+        a41 = [reg(round_shift(pipe.mul(f38, r38.ambient[j], name=f"{pre}_pa{j}40"), sh),
+                   name=f"{pre}_a{j}41") for j in range(3)]
+        # ---- 42-44: f diff * light diffuse, f spec * light specular
+        r41 = rec(41)
         for j in range(3):
-            sums["A"][j].append(pipe.delay(a40[j], 3, name=f"{pre}_a{j}"))
-            sums["D"][j].append(reg(round_shift(pipe.mul(fd40, r40.diffuse[j],
-                                                         name=f"{pre}_pd{j}42"), sh),
-                                    name=f"{pre}_d{j}43"))
-            sums["S"][j].append(reg(round_shift(pipe.mul(fs40, r40.specular[j],
-                                                         name=f"{pre}_ps{j}42"), sh),
-                                    name=f"{pre}_s{j}43"))
+            sums["A"][j].append(pipe.delay(a41[j], 3, name=f"{pre}_a{j}"))
+            sums["D"][j].append(reg(round_shift(pipe.mul(fd41, r41.diffuse[j],
+                                                         name=f"{pre}_pd{j}43"), sh),
+                                    name=f"{pre}_d{j}44"))
+            sums["S"][j].append(reg(round_shift(pipe.mul(fs41, r41.specular[j],
+                                                         name=f"{pre}_ps{j}43"), sh),
+                                    name=f"{pre}_s{j}44"))

@@ -425,4 +425,4 @@ def test_rtl_cycle_exact_other_params(kwargs):
 
 
 def test_latency_constant():
-    assert Lighting.latency == LIGHTING_LATENCY == 51
+    assert Lighting.latency == LIGHTING_LATENCY == 52
