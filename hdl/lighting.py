@@ -183,12 +183,13 @@ class Lighting(wiring.Component):
     C = 4: 155, C = 8: 287. ROM (``LightingParams.rom_bits``) 154,112 bits: two shared
     normaliser tables of 18,944 bits and per channel a normaliser table (18,944), the
     DirectPhong tables (19,712) and the reciprocal table (19,456). Pipeline registers
-    carry the fragment's cube colours (48 bits) and indices to stage 36-38; the state
+    carry indices to stage 36-38 (the cube colours, 48 bits to stage 44, and each channel's
+    diffuse term, 17 clocks, wait in block RAM: ``StallPipeline.ram_delay``); the state
     is read through multiplexers indexed by the light and material indices (the light
     positions from a copy of the state that loads every clock). The stall enable is
     held in copies, one per LIGHTING_ENABLE_GROUP_BITS = 1,024 register bits, each
-    from its own copy of the valid chain (``StallPipeline``: 16 copies at C = 1, 24 at
-    C = 2, 51 flip-flops each; each axis of L = Lpos - P has one, with its own copy of
+    from its own copy of the valid chain (``StallPipeline``: 13 copies at C = 1, 21 at
+    C = 2, 52 flip-flops each; each axis of L = Lpos - P has one, with its own copy of
     the slot index).
     """
 
@@ -324,8 +325,9 @@ class Lighting(wiring.Component):
         tot45 = {key: [reg(sum(terms[1:], terms[0]), name=f"tot{key}{j}45",
                            shape=unsigned(ACC_BITS))
                        for j, terms in enumerate(sums[key])] for key in "ADS"}
-        pay = carry(Cat(pay1.dr, pay1.dg, pay1.db, pay1.sr, pay1.sg, pay1.sb), 1, "cube")
-        cube44 = pay.at(44)
+        # (43 clocks of 48 bits: in block RAM, not 2,064 flip-flops on one enable)
+        cube44 = pipe.ram_delay(Cat(pay1.dr, pay1.dg, pay1.db, pay1.sr, pay1.sg, pay1.sb), 43,
+                                name="cube44")
         # ---- 46: accumulate over the rounds; a pixel's rounds are consecutive here
         acc46 = {}
         for key in "ADS":
@@ -573,7 +575,7 @@ class Lighting(wiring.Component):
         spec36 = reg(Mux(pipe.delay(dpos21, 14, name=f"{pre}_dpos"), y35, 0),
                      name=f"{pre}_spec36")
         spec38 = pipe.delay(spec36, 2, name=f"{pre}_spec")
-        diff38 = pipe.delay(diff21, 17, name=f"{pre}_diff")
+        diff38 = pipe.ram_delay(diff21, 17, name=f"{pre}_diff38")
         # ---- 39-41: f diff, f spec (UQ4.14), f * light ambient (UQ.20): products, then
         # rounded
         sh = ATT.frac + COLOR.frac - ACC_FRAC

@@ -31,7 +31,7 @@ Tables: ``pipe.rom`` reads a ROM through a register (on ECP5 the DP16KD's own).
 from amaranth.hdl import Cat, Const, Mux, Shape, Signal, Value, ValueCastable
 from amaranth.utils import ceil_log2
 
-from hdl.ecp5 import registered_mul, registered_rom
+from hdl.ecp5 import registered_delay, registered_mul, registered_rom
 from model.formats import FABRIC_MUL_BITS
 
 __all__ = ["StallPipeline", "fabric_tree_levels", "product_stages", "uses_dsp_block"]
@@ -155,6 +155,16 @@ class StallPipeline:
         for k in range(cycles):
             value = self.reg(value, name=f"{name}_d{k + 1}")
         return value
+
+    def ram_delay(self, value, cycles: int, *, name: str) -> Signal:
+        """``value`` delayed by ``cycles`` enabled clocks as :meth:`delay` gives it, in
+        block RAM (:func:`hdl.ecp5.registered_delay`; on ECP5 a DP16KD per 18 bits), for
+        a long delay of many bits: the same values at every clock from power-up; after
+        a reset in mid-run, stale words for ``cycles`` clocks, while no valid bit is set
+        that could read them."""
+        value = Value.cast(value)
+        return registered_delay(self.m, value, cycles, en=self.enable(len(value)), name=name,
+                                platform=self.platform)
 
     def mul(self, a, b, *, name: str, shape=None) -> Signal:
         """``reg(reg(a) * reg(b))``: the product two enabled clocks after ``a``, ``b``.
