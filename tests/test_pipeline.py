@@ -152,3 +152,32 @@ def test_stall_pipeline_rejects_a_qualify_stage_outside_it(qualify):
     want = rf"qualify must be a stage index in \[1, 6\), not {qualify}"
     with pytest.raises(ValueError, match=want):
         StallPipeline(Module(), dut.i, dut.o, 6, qualify=qualify)
+
+
+class _RamDelayed(wiring.Component):
+    """``x`` through ``pipe.ram_delay`` (the block-RAM delay line's twin) then one
+    register, as a unit of latency ``cycles + 1``."""
+
+    def __init__(self, cycles):
+        self.cycles, self.latency = cycles, cycles + 1
+        super().__init__({"i": In(stream.Signature(data.StructLayout({"x": unsigned(20)}))),
+                          "o": Out(stream.Signature(data.StructLayout({"y": unsigned(20)})))})
+
+    def elaborate(self, platform):
+        m = Module()
+        pipe = StallPipeline(m, self.i, self.o, self.latency, group_bits=16)
+        delayed = pipe.ram_delay(self.i.payload.x, self.cycles, name="x_late")
+        m.d.comb += self.o.payload.y.eq(pipe.reg(delayed, name="y"))
+        return m
+
+
+@pytest.mark.parametrize("cycles", [3, 4, 17])
+def test_ram_delay_keeps_the_stall_rule(cycles):
+    """pipe.ram_delay is a delay of enabled clocks: every clock against the stall
+    rule, under random gaps and stalls (the twin; the DP16KD netlist is checked against
+    the twin in tests/test_ecp5.py)."""
+    rng = np.random.default_rng(cycles)
+    x = rng.integers(0, 1 << 20, 300)
+    res = run_cycle_check(_RamDelayed(cycles), {"x": x}, {"y": x}, seed=cycles,
+                          p_valid=0.7, p_ready=0.6)
+    assert res.transfers_out == 300 and res.stalled_cycles > 0
