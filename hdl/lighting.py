@@ -351,15 +351,17 @@ class Lighting(wiring.Component):
         op47 = {key: [reg(saturate(m, round_shift(a, sh), OPERAND, f"op{key}{j}46")[0],
                           name=f"op{key}{j}47") for j, a in enumerate(acc46[key])]
                 for key in "ADS"}
-        # ---- 48, 49: the material products (12 x 18 unsigned), the record chosen at 47
-        # into the multipliers' registers
-        mrec = record_mux(mats, mat.at(47))
-        pa49, pd49, ps49 = ([pipe.mul(getattr(mrec, f)[j], op47[key][j], name=f"p{key}{j}49")
+        # ---- 48, 49: the material products (12 x 18 unsigned). The record is chosen at
+        # 46 into registers of stage 47, beside the operands: the multiplexer of the
+        # state straight into the multipliers' registers was the stage's limit
+        mrec = record_mux(mats, mat.at(46))
+        mat47 = {f: [reg(getattr(mrec, f)[j], name=f"mat_{f}{j}47") for j in range(3)]
+                 for f in ("ambient", "diffuse", "specular", "emission")}
+        pa49, pd49, ps49 = ([pipe.mul(mat47[f][j], op47[key][j], name=f"p{key}{j}49")
                              for j in range(3)]
                             for f, key in (("ambient", "A"), ("diffuse", "D"),
                                            ("specular", "S")))
-        em49 = [pipe.delay(reg(mrec.emission[j], name=f"em{j}48"), 1, name=f"em{j}")
-                for j in range(3)]
+        em49 = [pipe.delay(mat47["emission"][j], 2, name=f"em{j}") for j in range(3)]
         # ---- 50, 51: base = emission + ambient A + diffuse D, exact at 25 fraction bits.
         # Emission has no bits below OPERAND.frac: added above them, a second, short
         # carry chain, in the next clock (as one three-operand sum Yosys builds an adder
