@@ -420,10 +420,17 @@ class Lighting(wiring.Component):
 
         def field(stage, name):
             """A field of the slot's light record in a register of stage ``stage``,
-            chosen a stage earlier: for a field that feeds a sum (the multiplexer of
-            the state, far from the datapath, and the carry chain in one clock were the
-            stage's limit)."""
+            chosen a stage earlier: for a field that feeds a sum or a multiplier's
+            input registers (the multiplexer of the state, far from the datapath, and
+            the carry chain or the route to the DSP in one clock were the stage's
+            limit)."""
             return reg(getattr(rec(stage - 1), name), name=f"{pre}_{name}{stage}")
+
+        def field3(stage, name):
+            """The three elements of an array field of the record, as :func:`field`
+            (element by element: the multiplexer of views has no array layout)."""
+            return [reg(getattr(rec(stage - 1), name)[j], name=f"{pre}_{name}{j}_{stage}")
+                    for j in range(3)]
 
         # ---- 2: the slot's light position (and whether the light is directional); 3:
         # L = Lpos - P (19 bits: the difference of two 18-bit codes) or the directional
@@ -460,17 +467,17 @@ class Lighting(wiring.Component):
         # ---- 17, 18: dot-product terms, 18 x 18 signed; phase 0 dots L^ with the spot
         # direction S (S1.14, aligned to S1.V), phase 1 with R^ (every product here and
         # below ``pipe.mul``: on ECP5 a MULT18X18D with its input and output registers)
-        r16 = rec(16)
         sp16 = sp.at(16)
-        other = [Mux(sp16, Cat(Const(0, V - VECTOR.frac), r16.spot_direction[j]).as_signed(),
+        spot_dir16 = field3(16, "spot_direction")
+        other = [Mux(sp16, Cat(Const(0, V - VECTOR.frac), spot_dir16[j]).as_signed(),
                      rh16[j]) for j in range(3)]
         pn18 = [pipe.mul(lh[j], nh16[j], name=f"{pre}_pn{j}18") for j in range(3)]
         pa18 = [pipe.mul(lh[j], other[j].as_signed(), name=f"{pre}_pa{j}18")
                 for j in range(3)]
         # attenuation terms: k1_mant x len_mant and k2_mant x sq_mant, 16 x 18 unsigned;
         # right shifts r = shift - exponent (r <= 0: the term saturates q)
-        p1_18 = pipe.mul(r16.k1_mant, ln["len_mant"], name=f"{pre}_p1_18")
-        p2_18 = pipe.mul(r16.k2_mant, ln["sq_mant"], name=f"{pre}_p2_18")
+        p1_18 = pipe.mul(field(16, "k1_mant"), ln["len_mant"], name=f"{pre}_p1_18")
+        p2_18 = pipe.mul(field(16, "k2_mant"), ln["sq_mant"], name=f"{pre}_p2_18")
         r1_18 = reg(field(17, "k1_shift") - pipe.delay(ln["len_exp"], 1, name=f"{pre}_le"),
                     name=f"{pre}_r1_18", shape=signed(8))
         r2_18 = reg(field(17, "k2_shift") - pipe.delay(ln["sq_exp"], 1, name=f"{pre}_se"),
@@ -581,20 +588,20 @@ class Lighting(wiring.Component):
         # ---- 39-41: f diff, f spec (UQ4.14), f * light ambient (UQ.20): products, then
         # rounded
         sh = ATT.frac + COLOR.frac - ACC_FRAC
-        r38 = rec(38)
         fd41 = reg(round_shift(pipe.mul(f38, diff38, name=f"{pre}_fd40"), V),
                    name=f"{pre}_fd41", shape=unsigned(ATT.width))
         fs41 = reg(round_shift(pipe.mul(f38, spec38, name=f"{pre}_fs40"), 15),
                    name=f"{pre}_fs41", shape=unsigned(ATT.width))
-        a41 = [reg(round_shift(pipe.mul(f38, r38.ambient[j], name=f"{pre}_pa{j}40"), sh),
+        ambient38 = field3(38, "ambient")
+        a41 = [reg(round_shift(pipe.mul(f38, ambient38[j], name=f"{pre}_pa{j}40"), sh),
                    name=f"{pre}_a{j}41") for j in range(3)]
         # ---- 42-44: f diff * light diffuse, f spec * light specular
-        r41 = rec(41)
+        diffuse41, specular41 = field3(41, "diffuse"), field3(41, "specular")
         for j in range(3):
             sums["A"][j].append(pipe.delay(a41[j], 3, name=f"{pre}_a{j}"))
-            sums["D"][j].append(reg(round_shift(pipe.mul(fd41, r41.diffuse[j],
+            sums["D"][j].append(reg(round_shift(pipe.mul(fd41, diffuse41[j],
                                                          name=f"{pre}_pd{j}43"), sh),
                                     name=f"{pre}_d{j}44"))
-            sums["S"][j].append(reg(round_shift(pipe.mul(fs41, r41.specular[j],
+            sums["S"][j].append(reg(round_shift(pipe.mul(fs41, specular41[j],
                                                          name=f"{pre}_ps{j}43"), sh),
                                     name=f"{pre}_s{j}44"))
