@@ -39,7 +39,8 @@ from tb.formal_stages import STAGES, Exposed, depth_test_with, fifo_never_full, 
 from tb.units import UNITS, component
 
 #: Checks without a reachable cover, and the seeded-bug test that shows each can fail.
-SHOWN_TO_FAIL = {"visaplus.valid_held": "test_top_level_valid_held_reports_a_stage_bug"}
+SHOWN_TO_FAIL = {"visaplus.valid_held": "test_top_level_valid_held_reports_a_stage_bug",
+                 "lighting.copies_agree": "test_lighting_copies_agree_reports_a_broken_copy"}
 
 
 @pytest.mark.parametrize("check", [
@@ -292,3 +293,28 @@ def test_top_level_valid_held_reports_a_stage_bug(tmp_path):
     failed = info.value.result.failed
     assert failed[0] == "induction_failed_at_k=2", failed
     assert any("stall_rule[blend]" in f for f in failed), failed
+
+
+def test_lighting_copies_agree_reports_a_broken_copy(tmp_path, monkeypatch):
+    """lighting.copies_agree (1-induction) with every copy of the enable but the first
+    deaf to the input's valid bit: the copies part at the first valid input, which the
+    induction reaches from any state (the base case, 2 clocks from reset, is within the
+    settling clocks and sees none)."""
+    import dataclasses
+
+    from amaranth.hdl import Cat, Const
+
+    import hdl.lighting
+    from hdl.pipeline import StallPipeline
+
+    class DeafCopies(StallPipeline):
+        def _shifted(self, valid):
+            if valid is self.valid:
+                return super()._shifted(valid)
+            return Cat(Const(0, 1), valid[:-1])
+
+    monkeypatch.setattr(hdl.lighting, "StallPipeline", DeafCopies)
+    check = next(c for c in all_checks() if c.name == "lighting.copies_agree")
+    with pytest.raises(BmcFailure) as info:
+        dataclasses.replace(check, name="seeded.deaf_copies", cache=False).run(tmp_path)
+    assert info.value.result.failed[0] == "induction_failed_at_k=1", info.value.result.failed
