@@ -164,7 +164,7 @@ class Lighting(wiring.Component):
         23-35   x^n (DirectPhong): spec or spot factor                   4 / channel
         22-24   q normalised to 24 bits
         25-30   1/Q (reciprocal divider)                                 1 / channel
-        31, 32  att = 1/q in UQ4.14 (1.0 for directional lights)
+        31-33   att = 1/q in UQ4.14 (1.0 for directional lights)
         36-38   f = att * spot (spot factor register of phase 0)         1 / channel
         39-41   f diff, f spec, f * light ambient                       5 / channel
         42-44   f diff * light diffuse, f spec * light specular         6 / channel
@@ -554,19 +554,23 @@ class Lighting(wiring.Component):
         mant30, shift30, zero30 = reciprocal_stages(m, pipe, qn24, p.recip,
                                                     prefix=f"{pre}_recip", normalized=True)
         assert 24 + RECIPROCAL_LATENCY == 30
-        # ---- 31, 32: att = mant 2**e, e = lz + offset - shift: e >= 1 saturates (mant >=
-        # 2**17); else round(mant >> -e), -e <= 24 + 5. The exponent, then the shift and
-        # the rounding.
+        # ---- 31-33: att = mant 2**e, e = lz + offset - shift: e >= 1 saturates (mant >=
+        # 2**17); else round(mant >> -e), -e <= 24 + 5. The exponent (31), the shift
+        # (32), the rounding (33): the shift and the rounding's carry chain in one clock
+        # were the stage's limit, and att waits for the spot factor until 35 anyway.
         ne31 = reg(shift30 - lz.at(30) - p.att_exp_offset, name=f"{pre}_ne31",
                    shape=signed(8))
         mant31 = reg(mant30, name=f"{pre}_mant31")
         zero31 = reg(zero30, name=f"{pre}_zero31")
         dir31 = reg(rec(30).directional, name=f"{pre}_dir31")
-        att_r = (((mant31 << 1) >> ne31.as_unsigned()[:5]) + 1) >> 1
-        att32 = reg(Mux(dir31, 1 << ATT.frac,
-                        Mux(zero31 | (ne31 < 0), ATT.max_code, att_r)),
-                    name=f"{pre}_att32", shape=unsigned(ATT.width))
-        att35 = pipe.delay(att32, 3, name=f"{pre}_att")
+        half32 = reg((mant31 << 1) >> ne31.as_unsigned()[:5], name=f"{pre}_att_half32",
+                     shape=unsigned(len(mant31) + 1))  # mant >> -e with one more bit
+        fixed32 = reg(Mux(dir31, 1 << ATT.frac, ATT.max_code), name=f"{pre}_att_fixed32",
+                      shape=unsigned(ATT.width))
+        use_fixed32 = reg(dir31 | zero31 | (ne31 < 0), name=f"{pre}_att_use_fixed32")
+        att33 = reg(Mux(use_fixed32, fixed32, (half32 + 1) >> 1), name=f"{pre}_att33",
+                    shape=unsigned(ATT.width))
+        att35 = pipe.delay(att33, 2, name=f"{pre}_att")
         # ---- 36, 37: the spot factor. A spot light's phase-0 slot leaves its c^e (or 0
         # outside the cone) in spot_prev as it moves on from stage 35; its phase-1 slot
         # is right behind it (the next enabled clock) and reads it into the multiplier's
