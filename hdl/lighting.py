@@ -188,9 +188,10 @@ class Lighting(wiring.Component):
     is read through multiplexers indexed by the light and material indices (the light
     positions from a copy of the state that loads every clock). The stall enable is
     held in copies, one per LIGHTING_ENABLE_GROUP_BITS = 1,024 register bits, each
-    from its own copy of the valid chain (``StallPipeline``: 13 copies at C = 1, 21 at
+    from its own copy of the valid chain (``StallPipeline``: 16 copies at C = 1, 24 at
     C = 2, 52 flip-flops each; each axis of L = Lpos - P has one, with its own copy of
-    the slot index).
+    the slot index, and each of the three sums over the rounds, with its own copy of
+    "first").
     """
 
     latency = LIGHTING_LATENCY
@@ -332,6 +333,10 @@ class Lighting(wiring.Component):
         acc46 = {}
         for key in "ADS":
             acc46[key] = []
+            # each sum's own copy of "first" (on an enable copy of its own, so that Yosys
+            # keeps it): one register selecting for all nine accumulators was the limit
+            pipe.new_group()
+            first45 = reg(first.at(44), name=f"first{key}45")
             for j in range(3):
                 if key == "A":  # global ambient, UQ1.11 -> UQ.20
                     init = self.global_ambient[j] << (ACC_FRAC - COLOR.frac)
@@ -341,7 +346,7 @@ class Lighting(wiring.Component):
                                name=f"init{key}{j}45")
                 acc = Signal(unsigned(ACC_BITS), name=f"acc{key}{j}46")
                 total = Signal(unsigned(ACC_BITS + 1), name=f"accsum{key}{j}45")
-                m.d.comb += total.eq(Mux(first.at(45), init, acc) + tot45[key][j])
+                m.d.comb += total.eq(Mux(first45, init, acc) + tot45[key][j])
                 clamped, _ = saturate(m, total, _ACC, f"accsat{key}{j}45")
                 with m.If(pipe.enable(ACC_BITS) & pipe.valid[44]):
                     m.d.sync += acc.eq(clamped)
