@@ -84,17 +84,19 @@ class StallPipeline:
         self.latency, self.group_bits, self.qualify = latency, group_bits, qualify
         self.qualifier = Signal(name="qualifier") if qualify is not None else None
         self._i_valid, self._o_ready = i.valid, o.ready
-        self.en = Signal()
-        self.valid = Signal(latency)
-        m.d.comb += [
-            self.en.eq(~o.valid | o.ready),
-            i.ready.eq(self.en),
-            o.valid.eq(self.valid[-1]),
-        ]
-        with m.If(self.en):
-            m.d.sync += self.valid.eq(self._shifted(self.valid))
-        self._copies = [(self.en, self.valid)]
+        self._copies = []
         self._group_fill = 0
+        self.en, self.valid = self._new_copy(Signal(name="en"), Signal(latency, name="valid"))
+        m.d.comb += [i.ready.eq(self.en), o.valid.eq(self.valid[-1])]
+
+    def _new_copy(self, en, valid):
+        """Drive ``en`` and ``valid`` as a copy of the enable and its valid chain,
+        ``en = ~o.valid | o.ready`` from this chain's own last bit, and keep them."""
+        self.m.d.comb += en.eq(~valid[-1] | self._o_ready)
+        with self.m.If(en):
+            self.m.d.sync += valid.eq(self._shifted(valid))
+        self._copies.append((en, valid))
+        return en, valid
 
     def _shifted(self, valid) -> Value:
         """A valid chain's next value when the pipeline advances."""
@@ -110,13 +112,7 @@ class StallPipeline:
             return self.en
         if self._group_fill and self._group_fill + bits > self.group_bits:
             k = len(self._copies)
-            en = Signal(name=f"en_copy{k}")
-            valid = Signal(self.latency, name=f"valid_copy{k}")
-            # the rule of the first copy, from this copy's own valid chain
-            self.m.d.comb += en.eq(~valid[-1] | self._o_ready)
-            with self.m.If(en):
-                self.m.d.sync += valid.eq(self._shifted(valid))
-            self._copies.append((en, valid))
+            self._new_copy(Signal(name=f"en_copy{k}"), Signal(self.latency, name=f"valid_copy{k}"))
             self._group_fill = 0
         self._group_fill += bits
         return self._copies[-1][0]
@@ -254,8 +250,7 @@ class StallPipeline:
         (a plain shape or a struct layout; a struct layout gives a view).
         """
         return registered_rom(self.m, contents, addr, en=self.enable(Shape.cast(shape).width),
-                              name=name,
-                              shape=shape, platform=self.platform)
+                              name=name, shape=shape, platform=self.platform)
 
 
 def fabric_tree_levels(n: int) -> int:
