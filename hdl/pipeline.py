@@ -86,7 +86,8 @@ class StallPipeline:
         self._i_valid, self._o_ready = i.valid, o.ready
         self._copies = []
         self._group_fill = 0
-        self.en, self.valid = self._new_copy(Signal(name="en"), Signal(latency, name="valid"))
+        self.en, self.valid = Signal(name="en"), Signal(latency, name="valid")
+        self._new_copy(self.en, self.valid)
         m.d.comb += [i.ready.eq(self.en), o.valid.eq(self.valid[-1])]
 
     def _new_copy(self, en, valid):
@@ -96,7 +97,6 @@ class StallPipeline:
         with self.m.If(en):
             self.m.d.sync += valid.eq(self._shifted(valid))
         self._copies.append((en, valid))
-        return en, valid
 
     def _shifted(self, valid) -> Value:
         """A valid chain's next value when the pipeline advances."""
