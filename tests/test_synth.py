@@ -541,7 +541,8 @@ def test_cli_list(capsys):
     assert capsys.readouterr().out.split() == list(DESIGNS)
 
 
-@pytest.mark.parametrize("argv", [["--speeds", "9"], ["--unit", "nope"], ["--seeds", "a"]])
+@pytest.mark.parametrize("argv", [["--speeds", "9"], ["--unit", "nope"], ["--seeds", "a"],
+                                  ["--by-stage", "--place-only"]])
 def test_cli_rejects(argv, capsys):
     with pytest.raises(SystemExit) as exc:
         synth.main(argv)
@@ -606,3 +607,29 @@ def test_run_nextpnr_passes_the_router(tmp_path, router):
     if router:
         assert args[args.index("--router") + 1] == router
     assert run.error and "nextpnr exited 3" in run.error
+
+
+@pytest.mark.parametrize("place_only", [False, True])
+def test_run_nextpnr_pins_the_clock_and_may_stop_after_placement(tmp_path, place_only):
+    """Every run gets an LPF with the clock on the primary clock pin (the other pins
+    left to nextpnr); ``place_only`` adds ``--no-route``."""
+    fake = tmp_path / "nextpnr"
+    fake.write_text("#!/bin/sh\necho \"$@\" > args.txt\nexit 3\n")
+    fake.chmod(0o755)
+    synth.run_nextpnr(synth.Run("arctan", "pnr", 8, 2), str(fake), tmp_path, 200.0,
+                      place_only=place_only)
+    args = (tmp_path / "args.txt").read_text().split()
+    lpf = args[args.index("--lpf") + 1]
+    assert lpf == "pnr_speed8_seed2.lpf" and "--lpf-allow-unconstrained" in args
+    assert (tmp_path / lpf).read_text().splitlines()[0] == 'LOCATE COMP "clk" SITE "G2";'
+    assert ("--no-route" in args) == place_only
+
+
+def test_table_flags_a_place_only_report():
+    run = _pnr("d", 8, 1, 250.0)
+    report = {"speeds": [8], "target_mhz": 200.0, "place_only": True,
+              "designs": {"d": summarise("d", _yosys("d"), [run], [8], [1], 200.0)}}
+    text = table(report)
+    assert text.startswith("PLACED, NOT ROUTED (--place-only)")
+    row = next(line for line in text.splitlines() if line.startswith("d "))
+    assert row.split()[-1] == "unrouted"
