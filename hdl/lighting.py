@@ -420,22 +420,33 @@ class Lighting(wiring.Component):
         # have its constant bits optimised out of the case into a partial one
         chan_lights = [lights[c + C * t] for t in range(p.lights_per_channel)]
 
-        def rec(stage):
-            return record_mux(chan_lights, li.at(stage)[cb:])
+        def near_field(stage, name, j=None):
+            """A field of the slot's light record (element ``j`` of an array field) in
+            a register of stage ``stage``, chosen a stage earlier from this read's own
+            copy of the field in every record (registers that load at every clock,
+            within STATE_SETTLE, which the placer can put by the multiplexer) by its
+            own copy of the slot index (on an enable copy of its own, so that Yosys
+            keeps it). Read from the state's registers by the shared index, the
+            multiplexer's routing was the stage's limit, read after read (k1, the spot
+            direction, the exponent, the light colours)."""
+            label = name if j is None else f"{name}{j}"
+            near = []
+            for t, light in enumerate(chan_lights):
+                v = getattr(light, name) if j is None else getattr(light, name)[j]
+                copy = Signal(v.shape(), name=f"{pre}_light{t}_{label}_near")
+                m.d.sync += copy.eq(v)
+                near.append(copy)
+            pipe.new_group()
+            t_read = reg(li.at(stage - 2)[cb:], name=f"{pre}_t_{label}{stage - 1}")
+            return reg(record_mux(near, t_read), name=f"{pre}_{label}_{stage}")
 
         def field(stage, name):
-            """A field of the slot's light record in a register of stage ``stage``,
-            chosen a stage earlier: for a field that feeds a sum or a multiplier's
-            input registers (the multiplexer of the state, far from the datapath, and
-            the carry chain or the route to the DSP in one clock were the stage's
-            limit)."""
-            return reg(getattr(rec(stage - 1), name), name=f"{pre}_{name}{stage}")
+            return near_field(stage, name)
 
         def field3(stage, name):
-            """The three elements of an array field of the record, as :func:`field`
-            (element by element: the multiplexer of views has no array layout)."""
-            return [reg(getattr(rec(stage - 1), name)[j], name=f"{pre}_{name}{j}_{stage}")
-                    for j in range(3)]
+            """The three elements of an array field (element by element: a
+            multiplexer of views has no array layout)."""
+            return [near_field(stage, name, j) for j in range(3)]
 
         # ---- 2: the slot's light position (and whether the light is directional); 3:
         # L = Lpos - P (19 bits: the difference of two 18-bit codes) or the directional
@@ -512,7 +523,6 @@ class Lighting(wiring.Component):
         # cos_cutoff 2**(2V - 15) is a multiple of 2**(V - 1). So c is negated at hi's width,
         # -d >> (V - 1) = ~(d >> (V - 1)) + (d's low V - 1 bits all 0), and the chains
         # span V + 8 bits, not 2V + 7.
-        r20 = rec(20)
         sp20 = sp.at(20)
         hw = 2 * V + 7 - (V - 1)
         ahi = Signal(signed(hw), name=f"{pre}_ahi20")
@@ -532,8 +542,11 @@ class Lighting(wiring.Component):
 
         xval, _ = unit(chi, nza21, "x")
         x22 = reg(xval, name=f"{pre}_x22", shape=unsigned(V + 1))
-        n21 = reg(Mux(sp20, r20.spot_exponent, record_mux(mats, mat.at(20)).shininess),
-                  name=f"{pre}_n21")
+        # the exponent: the spot light's or the material's, each chosen into a
+        # register a stage earlier (both multiplexers and the choice in one clock were
+        # the stage's limit)
+        shininess20 = reg(record_mux(mats, mat.at(19)).shininess, name=f"{pre}_shininess20")
+        n21 = reg(Mux(sp20, field(20, "spot_exponent"), shininess20), name=f"{pre}_n21")
         n22 = reg(n21, name=f"{pre}_n22")
         cone22 = reg((chi >> (V + 1 - COS.frac)) >= field(21, "spot_cos_cutoff"),
                      name=f"{pre}_cone22")
@@ -567,7 +580,7 @@ class Lighting(wiring.Component):
                    shape=signed(8))
         mant31 = reg(mant30, name=f"{pre}_mant31")
         zero31 = reg(zero30, name=f"{pre}_zero31")
-        dir31 = reg(rec(30).directional, name=f"{pre}_dir31")
+        dir31 = field(31, "directional")
         half32 = reg((mant31 << 1) >> ne31.as_unsigned()[:5], name=f"{pre}_att_half32",
                      shape=unsigned(len(mant31) + 1))  # mant >> -e with one more bit
         fixed32 = reg(Mux(dir31, 1 << ATT.frac, ATT.max_code), name=f"{pre}_att_fixed32",
@@ -585,7 +598,7 @@ class Lighting(wiring.Component):
         spot_prev = Signal(unsigned(16), name=f"{pre}_spot_prev")
         with m.If(pipe.en & pipe.valid[34] & sp35):
             m.d.sync += spot_prev.eq(Mux(cone35, y35, 0))
-        spot35 = Mux(rec(35).spot, spot_prev, 1 << 15)
+        spot35 = Mux(field(35, "spot"), spot_prev, 1 << 15)
         live37 = pipe.delay(sv.at(35) & ~sp35, 2, name=f"{pre}_live")
         f37 = pipe.mul(att35, spot35, name=f"{pre}_f37")
         f38 = reg(Mux(live37, round_shift(f37, 15), 0), name=f"{pre}_f38",
