@@ -185,8 +185,10 @@ class Lighting(wiring.Component):
     DirectPhong tables (19,712) and the reciprocal table (19,456). Pipeline registers
     carry indices to stage 36-38 (the cube colours, 48 bits to stage 44, and each channel's
     diffuse term, 17 clocks, wait in block RAM: ``StallPipeline.ram_delay``); the state
-    is read through multiplexers indexed by the light and material indices (the light
-    positions from a copy of the state that loads every clock). The stall enable is
+    is read through multiplexers indexed by the light and material indices: each read of
+    a light field (the positions, and every field that ``near_field`` reads) from its
+    own copy of that field of every record, registers that load every clock, by its own
+    copy of the slot index (about 2,100 flip-flops at C = 1). The stall enable is
     held in copies, one per LIGHTING_ENABLE_GROUP_BITS = 1,024 register bits, each
     from its own copy of the valid chain (``StallPipeline``: 16 copies at C = 1, 24 at
     C = 2, 52 flip-flops each; each axis of L = Lpos - P has one, with its own copy of
@@ -280,7 +282,9 @@ class Lighting(wiring.Component):
                 level.append(r)
             counts = level
         rounds_m1 = Signal(range(p.max_rounds), name="rounds_m1")
-        m.d.sync += rounds_m1.eq(Mux(counts[0] == 0, 0, counts[0] - 1))
+        rounds_m1_next = Signal.like(rounds_m1, name="rounds_m1_next")
+        m.d.comb += rounds_m1_next.eq(Mux(counts[0] == 0, 0, counts[0] - 1))
+        m.d.sync += rounds_m1.eq(rounds_m1_next)
         levels += 1
         assert levels == STATE_SETTLE, (levels, STATE_SETTLE)
         # no pixel before those registers hold the state's schedule
@@ -291,7 +295,10 @@ class Lighting(wiring.Component):
         # ---- 1: issue. The pixel stays in stage 1 for K enabled clocks.
         pay1 = Signal(self.input_layout, name="pay1")
         round1 = Signal(range(p.max_rounds), name="round1")
-        last1 = round1 == rounds_m1
+        # last1 = (round1 == rounds_m1) at every clock, a register from both's next
+        # values: the compare before the input's load enable (pay1, some 150 bits) was
+        # the stage's limit
+        last1 = Signal(init=1, name="last1")
         repeat = pipe.valid[0] & ~last1
         m.d.comb += [pi.valid.eq(repeat | (self.i.valid & settled)),
                      self.i.ready.eq(pipe.en & ~repeat & settled)]
@@ -303,6 +310,7 @@ class Lighting(wiring.Component):
             m.d.sync += round1.eq(round_next)
             with m.If(~repeat):
                 m.d.sync += pay1.eq(self.i.payload)
+        m.d.sync += last1.eq(Mux(pipe.en, round_next, round1) == rounds_m1_next)
         first = carry(round1 == 0, 1, "first")
         last = carry(last1, 1, "last")
         m.d.comb += pipe.qualifier.eq(last.at(46))
