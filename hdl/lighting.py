@@ -156,8 +156,9 @@ class Lighting(wiring.Component):
         1       issue: pixel register, round counter, slot (light, phase) per channel
         1-14    N^ = N'/|N'|, R^ = R/|R| (normalisers, S1.16)            7 + 7
         2       the slot's light position (a multiplexer of the state's copy)
-        3       L = Lpos - P (local) or Lpos (directional), 19 bits
-        3-16    L^, |L|, |L|^2 per channel (normaliser with length)      8 / channel
+        3-16    L^, |L|, |L|^2 per channel (normaliser with length)      8 / channel:
+                L = Lpos - P (local) or Lpos (directional), |L_i| into the squares'
+                registers at 3
         17-20   L^.N^, L^.R^ (phase 1) or L^.S (phase 0)                 6 / channel
         17-20   k1|L|, k2|L|^2 (shift, saturate), q = k0 + T1 + T2      2 / channel
         21      diff, q, c (the DirectPhong x before rounding); 22: x, n, spot cone
@@ -188,11 +189,11 @@ class Lighting(wiring.Component):
     is read through multiplexers indexed by the light and material indices: each read of
     a light field (the positions, and every field that ``near_field`` reads) from its
     own copy of that field of every record, registers that load every clock, by its own
-    copy of the slot index (about 2,100 flip-flops at C = 1). The stall enable is
-    held in copies, one per LIGHTING_ENABLE_GROUP_BITS = 1,024 register bits, each
-    from its own copy of the valid chain (``StallPipeline``: 16 copies at C = 1, 24 at
-    C = 2, 52 flip-flops each; each axis of L = Lpos - P has one, with its own copy of
-    the slot index, and each of the three sums over the rounds, with its own copy of
+    copy of the slot index (1,027 flip-flops more at C = 1, as Yosys counts them). The
+    stall enable is held in copies, one per LIGHTING_ENABLE_GROUP_BITS = 1,024 register
+    bits, each from its own copy of the valid chain (``StallPipeline``; each axis of
+    L = Lpos - P has one, with its own copy of the slot index, each light field read,
+    with its index, and each of the three sums over the rounds, with its own copy of
     "first").
     """
 
@@ -316,12 +317,12 @@ class Lighting(wiring.Component):
         m.d.comb += pipe.qualifier.eq(last.at(46))
         mat = carry(pay1.material, 1, "mat")
 
-        # ---- shared normalisers, from stage 1 to 13 (then two more registers)
+        # ---- shared normalisers, from stage 1 to 14 (then one more register)
         nh = normalize_stages(m, pipe, [pay1.nx, pay1.ny, pay1.nz], p.norm_n, prefix="nrm_n")
         rh = normalize_stages(m, pipe, [pay1.rx, pay1.ry, pay1.rz], p.norm_r, prefix="nrm_r")
-        assert NORMALIZE_LATENCY == 13
-        nh16 = [pipe.delay(u, 2, name=f"nh{a}") for a, u in zip("xyz", nh["u"], strict=True)]
-        rh16 = [pipe.delay(u, 2, name=f"rh{a}") for a, u in zip("xyz", rh["u"], strict=True)]
+        assert NORMALIZE_LATENCY == 14
+        nh16 = [pipe.delay(u, 1, name=f"nh{a}") for a, u in zip("xyz", nh["u"], strict=True)]
+        rh16 = [pipe.delay(u, 1, name=f"rh{a}") for a, u in zip("xyz", rh["u"], strict=True)]
 
         sums = {key: [[] for _ in range(3)] for key in "ADS"}  # stage 44 terms
         for c in range(C):
@@ -473,7 +474,7 @@ class Lighting(wiring.Component):
         # Each axis's multiplexer reads its own copy of the slot index (with the
         # slot, on an enable copy of its own, so that Yosys keeps the copies): one
         # index register drove the selects of all three (some 400 LUT inputs)
-        lv3 = []
+        mags, negs = [], []
         for j, (a, pos) in enumerate(zip("xyz", (pay1.px, pay1.py, pay1.pz), strict=True)):
             pipe.new_group()
             t_axis = Signal.like(t1, name=f"{pre}_t1{a}")
@@ -483,10 +484,17 @@ class Lighting(wiring.Component):
             lpos2 = reg(r1.position[j], name=f"{pre}_lpos{a}2")
             dir2 = reg(r1.directional, name=f"{pre}_dir{a}2")
             pos2 = reg(pos, name=f"{pre}_p{a}2")
-            lv3.append(reg(Mux(dir2, lpos2, lpos2 - pos2), name=f"{pre}_l{a}3",
-                           shape=signed(p.norm_l.width)))
-        # ---- 3-16: L^ (S1.V), |L| and |L|^2
-        ln = normalize_stages(m, pipe, lv3, p.norm_l, prefix=f"{pre}_nrm_l")
+            # |L| and its sign, L = Lpos - P (local: |L| < 2**18, so the normaliser's
+            # clamp of the most negative code never acts) or Lpos (directional), as
+            # three differences side by side and a choice: the normaliser's first
+            # stage in this clock, so that it can take a clock of its own at 10
+            d = Signal(signed(p.norm_l.width), name=f"{pre}_l{a}2")
+            m.d.comb += d.eq(lpos2 - pos2)
+            mags.append(Mux(dir2, Mux(lpos2 < 0, -lpos2, lpos2), Mux(d < 0, pos2 - lpos2, d)))
+            negs.append(Mux(dir2, lpos2 < 0, d < 0))
+        # ---- 3-16: L^ (S1.V), |L| and |L|^2 (the normaliser's stage 0 is stage 2)
+        ln = normalize_stages(m, pipe, None, p.norm_l, prefix=f"{pre}_nrm_l",
+                              magnitudes=(mags, negs))
         lh = ln["u"]
         # ---- 17, 18: dot-product terms, 18 x 18 signed; phase 0 dots L^ with the spot
         # direction S (S1.14, aligned to S1.V), phase 1 with R^ (every product here and

@@ -12,7 +12,7 @@ from model.normalize import INPUT_FIELDS, LEN_FRAC, RSQRT_BITS, UNIT_FIELDS, Nor
 __all__ = ["NORMALIZE_LATENCY", "Normalizer", "normalize_stages"]
 
 #: Clocks from (x, y, z) to the unit vector (and the length) in :func:`normalize_stages`.
-NORMALIZE_LATENCY = 13
+NORMALIZE_LATENCY = 14
 
 
 class Normalizer(wiring.Component):
@@ -61,13 +61,15 @@ class Normalizer(wiring.Component):
         7  read the rsqrt ROM (row = hi, top K bits of sn's fraction)
         8  c1, dx into the multiplier's registers
         9  c1 * dx                                                     1 DSP
-       10  Y = (c0 << D) - c1 dx, rounded to UQ0.18 by the shift; clamp (the scale
+       10  c1 dx in fabric registers (the route out of one DSP, the subtraction and
+           the route into the next in one clock were the lighting stage's limit)
+       11  Y = (c0 << D) - c1 dx, rounded to UQ0.18 by the shift; clamp (the scale
            products' operand)
-       11  a_i * Y (and m1c * Y for the length)                        3 (+1) DSP
-       12  shift right by 17 + k - OF (keeps one rounding bit)
-       13  round half up on the magnitude, apply the sign
+       12  a_i * Y (and m1c * Y for the length)                        3 (+1) DSP
+       13  shift right by 17 + k - OF (keeps one rounding bit)
+       14  round half up on the magnitude, apply the sign
 
-    Latency 13 clocks at every width; throughput one result per clock when ``o`` is
+    Latency 14 clocks at every width; throughput one result per clock when ``o`` is
     not stalled. Resources at the defaults: 7 multipliers (8 with the length): 3 x
     15x15 unsigned, one 14x18 unsigned, 3 x 15x18 unsigned (with the length one 18x18
     unsigned); one ROM of 512 x 37 bits (c0 23, c1 14), 18,944 bits; a 32-bit leading
@@ -95,7 +97,7 @@ class Normalizer(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         pipe = StallPipeline(m, self.i, self.o, self.latency, platform=platform)
-        res = normalize_stages(m, pipe, [self.i.payload[k] for k in INPUT_FIELDS], self.params)
+        res = self._stages(m, pipe)
         for k, u in zip(UNIT_FIELDS, res["u"], strict=True):
             m.d.comb += self.o.payload[k].eq(u)
         m.d.comb += [self.o.payload.zero.eq(res["zero"]),
@@ -106,7 +108,12 @@ class Normalizer(wiring.Component):
         return m
 
 
-def normalize_stages(m, pipe, v, p: NormalizeParams, *, prefix="norm") -> dict:
+    def _stages(self, m, pipe) -> dict:
+        return normalize_stages(m, pipe, [self.i.payload[k] for k in INPUT_FIELDS], self.params)
+
+
+def normalize_stages(m, pipe, v, p: NormalizeParams, *, prefix="norm",
+                     magnitudes=None) -> dict:
     """The normaliser's datapath inside another unit's pipeline.
 
     Takes the three components ``v`` (signed, ``p.width`` bits) at stage 0 and returns
@@ -115,11 +122,19 @@ def normalize_stages(m, pipe, v, p: NormalizeParams, *, prefix="norm") -> dict:
     ``len_exp`` (|v| ~= len_mant 2**-17 2**len_exp) and ``sq_mant``, ``sq_exp`` (the
     exact |v|^2 truncated: s ~= sq_mant 2**-17 2**sq_exp, sq_mant in [2**17, 2**18), the
     UQ1.17 top bits of s). The table is added as ``m.submodules[prefix + "_table"]``.
+
+    ``magnitudes``: ``(mags, negs)``, the caller's |v_i| (unsigned, at most
+    ``p.max_mag``) and v_i < 0, formed at stage 0 in place of ``v`` (``None``), where
+    the caller can compute them in the clock that would form v (the lighting stage's
+    L = Lpos - P: both differences in parallel, then a choice); ``clamped`` is then 0.
     """
     w, OF, K, D = p.width, p.out_frac, p.index_bits, p.dx_bits
     S, M = p.s_bits, p.mant_frac
-    if len(v) != 3 or any(len(c) != w for c in v):
+    if magnitudes is None and (len(v) != 3 or any(len(c) != w for c in v)):
         raise ValueError(f"v must be three {w}-bit components, not {[len(c) for c in v]}")
+    if magnitudes is not None and (v is not None or len(magnitudes) != 2
+                                   or any(len(x) != 3 for x in magnitudes)):
+        raise ValueError("magnitudes is (mags, negs), three of each, in place of v")
 
     def reg(value, name, shape=None):
         return pipe.reg(value, name=f"{prefix}_{name}", shape=shape)
@@ -130,15 +145,22 @@ def normalize_stages(m, pipe, v, p: NormalizeParams, *, prefix="norm") -> dict:
     axes = "xyz"
     # 1: magnitudes; -2**(w-1) is clamped to -(2**(w-1)-1) so that |v_i| fits w-1 bits
     a1, neg1, mags = [], [], []
-    for ax, c in zip(axes, v, strict=True):
-        c = c.as_signed()
+    for k, ax in enumerate(axes):
         mag = Signal(unsigned(p.mag_bits), name=f"{prefix}_mag{ax}0")
-        m.d.comb += mag.eq(Mux(c == p.input_format.min_code, p.max_mag, Mux(c < 0, -c, c)))
+        if magnitudes is None:
+            c = v[k].as_signed()
+            m.d.comb += mag.eq(Mux(c == p.input_format.min_code, p.max_mag,
+                                   Mux(c < 0, -c, c)))
+            neg = c < 0
+        else:
+            m.d.comb += mag.eq(magnitudes[0][k])
+            neg = magnitudes[1][k]
         mags.append(mag)
         a1.append(reg(mag, f"a{ax}1", unsigned(p.mag_bits)))
-        neg1.append(reg(c < 0, f"neg{ax}1"))
-    clamped1 = reg(Cat(*(c.as_signed() == p.input_format.min_code for c in v)).any(),
-                   "clamped1")
+        neg1.append(reg(neg, f"neg{ax}1"))
+    clamped1 = reg(0 if magnitudes is not None else
+                   Cat(*(c.as_signed() == p.input_format.min_code for c in v)).any(),
+                   "clamped1", unsigned(1))
     # 2: exact squares, (w-1)x(w-1) unsigned -> 2w-2 bits; the operand registers are
     # the multiplier's (a1 is the copy the scale products read)
     sq2 = [pipe.mul(mag, mag, name=f"{prefix}_sq{ax}2", shape=unsigned(p.sq_bits))
@@ -178,46 +200,49 @@ def normalize_stages(m, pipe, v, p: NormalizeParams, *, prefix="norm") -> dict:
     m1c7 = reg(m1c, "m1c7", unsigned(LEN_FRAC + 1))
     # 8, 9: c1 * dx, (G-K) x D unsigned: the ROM word into the multiplier's registers
     prod9 = pipe.mul(rd.data.c1, dx7, name=f"{prefix}_prod9")
-    c0_9 = delay(rd.data.c0, 2, "c0")
-    # 10: Y = interpolated value at G+D fraction bits >> (G+D-18); c0 carries the
+    # 10: the product in fabric registers, placed by the subtraction
+    prod10 = reg(prod9, "prod10")
+    c0_10 = delay(rd.data.c0, 3, "c0")
+    # 11: Y = interpolated value at G+D fraction bits >> (G+D-18); c0 carries the
     # rounding constant, so the floor is round to nearest. Y <= 2**18: clamp the one code
     # 2**18 (a test of the bits above 18). Y goes into the scale products' registers.
-    ydiff = Signal(unsigned(p.c0_bits + D), name=f"{prefix}_ydiff9")
-    m.d.comb += ydiff.eq((c0_9 << D) - prod9)
+    ydiff = Signal(unsigned(p.c0_bits + D), name=f"{prefix}_ydiff10")
+    m.d.comb += ydiff.eq((c0_10 << D) - prod10)
     yfull = ydiff[p.y_shift:]
-    y_in = Signal(unsigned(RSQRT_BITS), name=f"{prefix}_y9")
+    y_in = Signal(unsigned(RSQRT_BITS), name=f"{prefix}_y10")
     m.d.comb += y_in.eq(Mux(yfull[RSQRT_BITS:].any(), (1 << RSQRT_BITS) - 1, yfull))
-    # 10, 11: scale products, (w-1) x 18 unsigned; the length's 18 x 18 unsigned
-    a9 = [delay(a, 8, f"a{ax}") for ax, a in zip(axes, a1, strict=True)]
-    p11 = [pipe.mul(a, y_in, name=f"{prefix}_p{ax}11") for ax, a in zip(axes, a9, strict=True)]
-    # 12: u = floor(2 a Y / 2**(18+k-OF)) = (a Y) >> (17+k-OF); |u| <= 2**(OF+1) + 1;
+    # 11, 12: scale products, (w-1) x 18 unsigned; the length's 18 x 18 unsigned
+    a10 = [delay(a, 9, f"a{ax}") for ax, a in zip(axes, a1, strict=True)]
+    p12 = [pipe.mul(a, y_in, name=f"{prefix}_p{ax}12")
+           for ax, a in zip(axes, a10, strict=True)]
+    # 13: u = floor(2 a Y / 2**(18+k-OF)) = (a Y) >> (17+k-OF); |u| <= 2**(OF+1) + 1;
     # the shift amount is added up a clock ahead
-    ks11 = reg(delay(k6, 4, "k") + (RSQRT_BITS - 1 - OF), "ks11")
+    ks12 = reg(delay(k6, 5, "k") + (RSQRT_BITS - 1 - OF), "ks12")
     ub = OF + 3
-    u12 = [reg((pv >> ks11)[:ub], f"u{ax}12", unsigned(ub))
-           for ax, pv in zip(axes, p11, strict=True)]
-    # 13: +-(u + 1) >> 1: round half up of the magnitude, then the sign (symmetric);
+    u13 = [reg((pv >> ks12)[:ub], f"u{ax}13", unsigned(ub))
+           for ax, pv in zip(axes, p12, strict=True)]
+    # 14: +-(u + 1) >> 1: round half up of the magnitude, then the sign (symmetric);
     # ~u + 1 = -u gives (-u) >> 1 = -((u + 1) >> 1) from the same adder
-    neg12 = [delay(n, 11, f"neg{ax}") for ax, n in zip(axes, neg1, strict=True)]
-    u13 = []
-    for ax, u, neg in zip(axes, u12, neg12, strict=True):
+    neg13 = [delay(n, 12, f"neg{ax}") for ax, n in zip(axes, neg1, strict=True)]
+    u14 = []
+    for ax, u, neg in zip(axes, u13, neg13, strict=True):
         us = Cat(u, Const(0, 1)).as_signed()
         sv = Mux(neg, ~us, us)
-        u13.append(reg((sv + 1) >> 1, f"u{ax}13", signed(p.output_format.width)))
-    res = {"u": u13, "zero": delay(zero6, 7, "zero"), "clamped": delay(clamped1, 12, "clamped")}
+        u14.append(reg((sv + 1) >> 1, f"u{ax}14", signed(p.output_format.width)))
+    res = {"u": u14, "zero": delay(zero6, 8, "zero"), "clamped": delay(clamped1, 13, "clamped")}
     if p.with_length:
-        # 10, 11: m1 * y; 12: floor(2 lm) = (m1c Y) >> (17 - hi); 13: round, clamp at
+        # 11, 12: m1 * y; 13: floor(2 lm) = (m1c Y) >> (17 - hi); 14: round, clamp at
         # 2**18-1 (a test of the bits above 18)
-        plen11 = pipe.mul(delay(m1c7, 2, "m1c"), y_in, name=f"{prefix}_plen11")
-        hi11 = delay(hi6, 5, "hi")
-        l12 = reg(Mux(hi11, plen11 >> (RSQRT_BITS - 2), plen11 >> (RSQRT_BITS - 1)), "l12",
+        plen12 = pipe.mul(delay(m1c7, 3, "m1c"), y_in, name=f"{prefix}_plen12")
+        hi12 = delay(hi6, 6, "hi")
+        l13 = reg(Mux(hi12, plen12 >> (RSQRT_BITS - 2), plen12 >> (RSQRT_BITS - 1)), "l13",
                   unsigned(LEN_FRAC + 3))
-        lr = Signal(unsigned(LEN_FRAC + 3), name=f"{prefix}_lr12")
-        m.d.comb += lr.eq((l12 + 1) >> 1)
+        lr = Signal(unsigned(LEN_FRAC + 3), name=f"{prefix}_lr13")
+        m.d.comb += lr.eq((l13 + 1) >> 1)
         lmax = (1 << (LEN_FRAC + 1)) - 1
-        res["len_mant"] = reg(Mux(lr[LEN_FRAC + 1:].any(), lmax, lr), "lm13",
+        res["len_mant"] = reg(Mux(lr[LEN_FRAC + 1:].any(), lmax, lr), "lm14",
                               unsigned(LEN_FRAC + 1))
-        res["len_exp"] = delay(k6, 7, "k12")
-        res["sq_mant"] = delay(m1c7, 6, "sqm")
-        res["sq_exp"] = delay(bs6, 7, "sqe")
+        res["len_exp"] = delay(k6, 8, "k13")
+        res["sq_mant"] = delay(m1c7, 7, "sqm")
+        res["sq_exp"] = delay(bs6, 8, "sqe")
     return res

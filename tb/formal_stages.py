@@ -930,8 +930,8 @@ STAGE_CHECKS: tuple[Check, ...] = (
           _stage_latency("lighting") + 2 + _LIGHTING_SETTLE,
           induction=2,
           make=lambda **kw: PipelineCopies(stage("lighting", **kw)), long=True,
-          note="128 CPU s at fbb4ee0, the copies of the enable with it (the whole "
-               "datapath in the induction; 48 s before the copies)"),
+          note="145.7 s at depth 60 (90eb0c2), the copies of the enable with it (the "
+               "whole datapath in the induction; 48 s before the copies)"),
     Check("lighting.copies_agree", "lighting", (copies_agree,), 2, induction=1,
           smtbmc_args=CONTROL_ARGS, make=lambda **kw: PipelineCopies(stage("lighting", **kw))),
     # (the schedule takes its first pixel STATE_SETTLE clocks after reset)
@@ -942,7 +942,7 @@ STAGE_CHECKS: tuple[Check, ...] = (
           _stage_latency("lighting") + 8 + _LIGHTING_SETTLE,
           smtbmc_args=CONTROL_ARGS, make=lambda **kw: stage("lighting", **kw), long=True,
           note="211 s at depth 59 (--unroll --noincr; incrementally, 600 s without an "
-               "answer at depth 48)"),
+               "answer at depth 48); at depth 66 (90eb0c2) no answer in 1,800 s"),
     # the fragment stages of VisaPlusCore: a delay line and a FIFO for the side data
     Check("fragment.sideband_stall_rule", "fragment", (ready_rule, stall_rule), 13,
           induction=2, make=lambda **kw: _fragment_stage("reflect", **kw), design="reflect",
@@ -962,7 +962,8 @@ STAGE_CHECKS: tuple[Check, ...] = (
           _stage_latency("lighting") + 8 + _LIGHTING_SETTLE,
           make=lambda **kw: _fragment_stage("lighting", **kw), smtbmc_args=CONTROL_ARGS,
           cache=False, long=True,
-          note="with side_order too: no answer at the first result in 15 min"),
+          note="100.7 s at depth 66 (90eb0c2); with side_order too: no answer at the "
+               "first result in 15 min"),
     # the whole pipeline
     Check("visaplus.valid_held", "visaplus",
           (top_valid_held(cover_inside=False, cover_out=False),), 2, induction=2,

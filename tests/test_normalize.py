@@ -2,7 +2,7 @@
 # (components whose constructor raises are never elaborated, by design)
 import numpy as np
 import pytest
-from amaranth.hdl import Module, Signal
+from amaranth.hdl import Module, Mux, Signal
 
 from hdl.normalize import NORMALIZE_LATENCY, Normalizer, normalize_stages
 from hdl.pipeline import StallPipeline
@@ -173,6 +173,34 @@ def test_stages_reject_wrong_widths():
     pipe = StallPipeline(m, _S(), _S(), NORMALIZE_LATENCY)
     with pytest.raises(ValueError, match="three 16-bit components"):
         normalize_stages(m, pipe, [Signal(16), Signal(16), Signal(15)], p)
+
+
+    with pytest.raises(ValueError, match="magnitudes is"):
+        normalize_stages(m, pipe, [Signal(16)] * 3, p, magnitudes=([Signal(15)] * 3, []))
+
+
+class _FromMagnitudes(Normalizer):
+    """The normaliser given (|v_i|, v_i < 0) in place of v, as the lighting stage gives
+    its L (``normalize_stages(magnitudes=...)``)."""
+
+    def _stages(self, m, pipe):
+        v = [self.i.payload[k].as_signed() for k in INPUT_FIELDS]
+        mags = [Mux(c < 0, -c, c)[:self.params.mag_bits] for c in v]
+        return normalize_stages(m, pipe, None, self.params, magnitudes=(mags, [c < 0 for c in v]))
+
+
+def test_rtl_from_magnitudes_cycle_exact():
+    """Given magnitudes and signs, the same results as from v (v's most negative code
+    left out: the caller guarantees |v_i| fits, and ``clamped`` is then 0)."""
+    dut = _FromMagnitudes(**LIGHTING_USES[2])
+    p = dut.params
+    inputs = _inputs(p, 1500, 5)
+    keep = np.all([inputs[k] != p.input_format.min_code for k in INPUT_FIELDS], axis=0)
+    inputs = {k: v[keep] for k, v in inputs.items()}
+    want = normalize_model(p, inputs)
+    assert not want["clamped"].any()
+    res = run_cycle_check(dut, inputs, want, seed=6, p_valid=0.9, p_ready=0.6)
+    assert res.transfers_out == len(inputs["x"])
 
 
 def _inputs(p, n, seed):
