@@ -71,6 +71,32 @@ MATERIAL_LAYOUT = record_layout(MATERIAL_FIELDS)
 LIGHT_LAYOUT = record_layout(LIGHT_FIELDS)
 
 
+def near_read(m, pipe, records, name, index, label, stage, *, elements=None):
+    """Field ``name`` of ``records[index]`` in a register of stage ``stage``, where
+    ``index`` is the record index at stage ``stage - 2``: chosen at ``stage - 1`` from
+    this read's own copy of the field in every record (registers that load at every
+    clock, within STATE_SETTLE, which the placer can put by the multiplexer) by its own
+    copy of the index (on an enable copy of its own, so that Yosys keeps it). Read from
+    the state's registers by the index that every read shared, the multiplexer's
+    routing was the stage's limit, read after read (k1, the spot direction, the
+    exponent, the light and material colours). ``elements``: an array field, read
+    element by element (a multiplexer of views has no array layout); returns a list."""
+    parts = [None] if elements is None else list(range(elements))
+    near = {j: [] for j in parts}
+    for k in range(len(records)):
+        rec = records[k]
+        for j in parts:
+            v = getattr(rec, name) if j is None else getattr(rec, name)[j]
+            copy = Signal(v.shape(), name=f"{label}{'' if j is None else j}_near{k}")
+            m.d.sync += copy.eq(v)
+            near[j].append(copy)
+    pipe.new_group()
+    index_copy = pipe.reg(index, name=f"{label}_index{stage - 1}")
+    out = [pipe.reg(record_mux(near[j], index_copy),
+                    name=f"{label}{'' if j is None else j}_{stage}") for j in parts]
+    return out[0] if elements is None else out
+
+
 class _End:
     """A stream end that only carries the handshake (the pipeline's own view)."""
 
@@ -187,9 +213,10 @@ class Lighting(wiring.Component):
     carry indices to stage 36-38 (the cube colours, 48 bits to stage 44, and each channel's
     diffuse term, 17 clocks, wait in block RAM: ``StallPipeline.ram_delay``); the state
     is read through multiplexers indexed by the light and material indices: each read of
-    a light field (the positions, and every field that ``near_field`` reads) from its
-    own copy of that field of every record, registers that load every clock, by its own
-    copy of the slot index (1,027 flip-flops more at C = 1, as Yosys counts them). The
+    light or material field (the positions, and every field that :func:`near_read`
+    reads) from its own copy of that field of every record, registers that load every
+    clock, by its own copy of the index, one per field (in the stage's harness, where
+    the state comes from shift registers, Yosys merges the field copies with those). The
     stall enable is held in copies, one per LIGHTING_ENABLE_GROUP_BITS = 1,024 register
     bits, each from its own copy of the valid chain (``StallPipeline``; each axis of
     L = Lpos - P has one, with its own copy of the slot index, each light field read,
@@ -368,8 +395,7 @@ class Lighting(wiring.Component):
         # ---- 48, 49: the material products (12 x 18 unsigned). The record is chosen at
         # 46 into registers of stage 47, beside the operands: the multiplexer of the
         # state straight into the multipliers' registers was the stage's limit
-        mrec = record_mux(mats, mat.at(46))
-        mat47 = {f: [reg(getattr(mrec, f)[j], name=f"mat_{f}{j}47") for j in range(3)]
+        mat47 = {f: near_read(m, pipe, mats, f, mat.at(45), f"mat_{f}", 47, elements=3)
                  for f in ("ambient", "diffuse", "specular", "emission")}
         pa49, pd49, ps49 = ([pipe.mul(mat47[f][j], op47[key][j], name=f"p{key}{j}49")
                              for j in range(3)]
@@ -429,33 +455,13 @@ class Lighting(wiring.Component):
         # have its constant bits optimised out of the case into a partial one
         chan_lights = [lights[c + C * t] for t in range(p.lights_per_channel)]
 
-        def near_field(stage, name, j=None):
-            """A field of the slot's light record (element ``j`` of an array field) in
-            a register of stage ``stage``, chosen a stage earlier from this read's own
-            copy of the field in every record (registers that load at every clock,
-            within STATE_SETTLE, which the placer can put by the multiplexer) by its
-            own copy of the slot index (on an enable copy of its own, so that Yosys
-            keeps it). Read from the state's registers by the shared index, the
-            multiplexer's routing was the stage's limit, read after read (k1, the spot
-            direction, the exponent, the light colours)."""
-            label = name if j is None else f"{name}{j}"
-            near = []
-            for t, light in enumerate(chan_lights):
-                v = getattr(light, name) if j is None else getattr(light, name)[j]
-                copy = Signal(v.shape(), name=f"{pre}_light{t}_{label}_near")
-                m.d.sync += copy.eq(v)
-                near.append(copy)
-            pipe.new_group()
-            t_read = reg(li.at(stage - 2)[cb:], name=f"{pre}_t_{label}{stage - 1}")
-            return reg(record_mux(near, t_read), name=f"{pre}_{label}_{stage}")
-
         def field(stage, name):
-            return near_field(stage, name)
+            return near_read(m, pipe, chan_lights, name, li.at(stage - 2)[cb:],
+                             f"{pre}_{name}", stage)
 
         def field3(stage, name):
-            """The three elements of an array field (element by element: a
-            multiplexer of views has no array layout)."""
-            return [near_field(stage, name, j) for j in range(3)]
+            return near_read(m, pipe, chan_lights, name, li.at(stage - 2)[cb:],
+                             f"{pre}_{name}", stage, elements=3)
 
         # ---- 2: the slot's light position (and whether the light is directional); 3:
         # L = Lpos - P (19 bits: the difference of two 18-bit codes) or the directional
@@ -561,7 +567,7 @@ class Lighting(wiring.Component):
         # the exponent: the spot light's or the material's, each chosen into a
         # register a stage earlier (both multiplexers and the choice in one clock were
         # the stage's limit)
-        shininess20 = reg(record_mux(mats, mat.at(19)).shininess, name=f"{pre}_shininess20")
+        shininess20 = near_read(m, pipe, mats, "shininess", mat.at(18), f"{pre}_shininess", 20)
         n21 = reg(Mux(sp20, field(20, "spot_exponent"), shininess20), name=f"{pre}_n21")
         n22 = reg(n21, name=f"{pre}_n22")
         cone22 = reg((chi >> (V + 1 - COS.frac)) >= field(21, "spot_cos_cutoff"),
