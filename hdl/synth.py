@@ -97,8 +97,11 @@ class PortHarness(wiring.Component):
     of the maps and the buffers' ports), far more than the LFE5U-85F has pins, and its
     maps and buffers are outside it by design (separate memory chips, behind its memory
     ports). So each input bit of ``design`` comes from a flip-flop of one of ``lanes``
-    shift chains, fed by the pins ``sin`` (the per-frame state is held in registers
-    anyway; a memory's read data arrives registered, as from an interface register),
+    shift chains, fed by the pins ``sin``, that shift while ``shift`` is high (the
+    per-frame state is held in registers with a load enable anyway; a memory's read
+    data arrives registered, as from an interface register; and a copy the design
+    makes of an input bit in a register of its own, which loads every clock, is then
+    not the same cell as the chain's next flip-flop, which Yosys would merge it with),
     and each output bit goes to a flip-flop of one of ``lanes`` further chains that load
     every output while ``capture`` is high and otherwise shift towards the pins
     ``sout``. Every path of the design then starts and ends at a register, the port
@@ -109,7 +112,7 @@ class PortHarness(wiring.Component):
 
     Members
     -------
-    sin : ``In(lanes)``; capture : ``In(1)``; sout : ``Out(lanes)``.
+    sin : ``In(lanes)``; shift : ``In(1)``; capture : ``In(1)``; sout : ``Out(lanes)``.
     """
 
     def __init__(self, design, *, lanes: int = 32):
@@ -121,7 +124,8 @@ class PortHarness(wiring.Component):
                 self.in_bits += len(Value.cast(value))
             else:
                 self.out_bits += len(Value.cast(value))
-        super().__init__({"sin": In(lanes), "capture": In(1), "sout": Out(lanes)})
+        super().__init__({"sin": In(lanes), "shift": In(1), "capture": In(1),
+                          "sout": Out(lanes)})
 
     def elaborate(self, platform):
         m = Module()
@@ -137,7 +141,8 @@ class PortHarness(wiring.Component):
                 if not len(part):
                     continue
                 chain = Signal(len(part), name=f"in_chain{k}")
-                m.d.sync += chain.eq(Cat(self.sin[k], chain[:-1]))
+                with m.If(self.shift):
+                    m.d.sync += chain.eq(Cat(self.sin[k], chain[:-1]))
                 m.d.comb += part.eq(chain)
         bits = Cat(*outs) if outs else Signal()
         for k in range(n):

@@ -228,7 +228,8 @@ def test_registered_ports_wrap_units_not_the_harnessed_pipeline(tmp_path):
 
 
 def test_port_harness_chains():
-    """Inputs shift in through the lanes, outputs are captured and shift out."""
+    """Inputs shift in through the lanes while ``shift`` is high, outputs are captured
+    and shift out."""
     dut = PortHarness(_Invert(), lanes=2)
     assert (dut.in_bits, dut.out_bits) == (5, 5)
     x = 0b10110
@@ -238,11 +239,16 @@ def test_port_harness_chains():
     got = []
 
     async def bench(ctx):
+        ctx.set(dut.shift, 1)
         for step in range(3):  # the shorter lane starts a clock later
             late = {k: step - (3 - len(lane[k])) for k in (0, 1)}
             ctx.set(dut.sin, sum(lane[k][-1 - late[k]] << k for k in (0, 1) if late[k] >= 0))
             await ctx.tick()
         assert ctx.get(dut.design.x) == x
+        ctx.set(dut.shift, 0)
+        ctx.set(dut.sin, 0b11)
+        await ctx.tick()
+        assert ctx.get(dut.design.x) == x  # held while shift is low
         ctx.set(dut.capture, 1)
         await ctx.tick()
         ctx.set(dut.capture, 0)
