@@ -71,29 +71,28 @@ MATERIAL_LAYOUT = record_layout(MATERIAL_FIELDS)
 LIGHT_LAYOUT = record_layout(LIGHT_FIELDS)
 
 
-def near_read(m, pipe, records, name, index, label, stage, *, elements=None):
+def indexed_read(m, pipe, records, name, index, label, stage, *, elements=None):
     """Field ``name`` of ``records[index]`` in a register of stage ``stage``, where
-    ``index`` is the record index at stage ``stage - 2``: chosen at ``stage - 1`` from
-    this read's own copy of the field in every record (registers that load at every
-    clock, within STATE_SETTLE, which the placer can put by the multiplexer) by its own
-    copy of the index (on an enable copy of its own, so that Yosys keeps it). Read from
-    the state's registers by the index that every read shared, the multiplexer's
+    ``index`` is the record index at stage ``stage - 2``: chosen at ``stage - 1`` by
+    this read's own copy of the index (on an enable copy of its own, so that Yosys
+    keeps it). Behind the one index register that every read shared, the multiplexers'
     routing was the stage's limit, read after read (k1, the spot direction, the
-    exponent, the light and material colours). ``elements``: an array field, read
-    element by element (a multiplexer of views has no array layout); returns a list."""
+    exponent, the light and material colours). (A copy of each field of every record
+    beside its multiplexer, registers loading every clock, as the light positions
+    have, cost 3,336 flip-flops more at C = 1 and timed no better: at 020df3a 115.6,
+    106.8 and 114.0 MHz on seeds 1-3 of ``python -m hdl.synth --unit stage_lighting_c1
+    --speeds 8 --router router2``, without them 109.8, 117.2 and 113.6.)
+    ``elements``: an array field, read element by element (a multiplexer of views has
+    no array layout); returns a list."""
     parts = [None] if elements is None else list(range(elements))
-    near = {j: [] for j in parts}
-    for k in range(len(records)):
-        rec = records[k]
-        for j in parts:
-            v = getattr(rec, name) if j is None else getattr(rec, name)[j]
-            copy = Signal(v.shape(), name=f"{label}{'' if j is None else j}_near{k}")
-            m.d.sync += copy.eq(v)
-            near[j].append(copy)
     pipe.new_group()
     index_copy = pipe.reg(index, name=f"{label}_index{stage - 1}")
-    out = [pipe.reg(record_mux(near[j], index_copy),
-                    name=f"{label}{'' if j is None else j}_{stage}") for j in parts]
+    out = []
+    for j in parts:
+        values = [getattr(records[k], name) if j is None else getattr(records[k], name)[j]
+                  for k in range(len(records))]
+        out.append(pipe.reg(record_mux(values, index_copy),
+                            name=f"{label}{'' if j is None else j}_{stage}"))
     return out[0] if elements is None else out
 
 
@@ -213,10 +212,8 @@ class Lighting(wiring.Component):
     carry indices to stage 36-38 (the cube colours, 48 bits to stage 44, and each channel's
     diffuse term, 17 clocks, wait in block RAM: ``StallPipeline.ram_delay``); the state
     is read through multiplexers indexed by the light and material indices: each read of
-    light or material field (the positions, and every field that :func:`near_read`
-    reads) from its own copy of that field of every record, registers that load every
-    clock, by its own copy of the index, one per field (in the stage's harness, where
-    the state comes from shift registers, Yosys merges the field copies with those). The
+    light or material field by its own copy of the index (:func:`indexed_read`), and the
+    light positions from a copy of the state that loads every clock. The
     stall enable is held in copies, one per LIGHTING_ENABLE_GROUP_BITS = 1,024 register
     bits, each from its own copy of the valid chain (``StallPipeline``; each axis of
     L = Lpos - P has one, with its own copy of the slot index, each light field read,
@@ -395,7 +392,7 @@ class Lighting(wiring.Component):
         # ---- 48, 49: the material products (12 x 18 unsigned). The record is chosen at
         # 46 into registers of stage 47, beside the operands: the multiplexer of the
         # state straight into the multipliers' registers was the stage's limit
-        mat47 = {f: near_read(m, pipe, mats, f, mat.at(45), f"mat_{f}", 47, elements=3)
+        mat47 = {f: indexed_read(m, pipe, mats, f, mat.at(45), f"mat_{f}", 47, elements=3)
                  for f in ("ambient", "diffuse", "specular", "emission")}
         pa49, pd49, ps49 = ([pipe.mul(mat47[f][j], op47[key][j], name=f"p{key}{j}49")
                              for j in range(3)]
@@ -456,11 +453,11 @@ class Lighting(wiring.Component):
         chan_lights = [lights[c + C * t] for t in range(p.lights_per_channel)]
 
         def field(stage, name):
-            return near_read(m, pipe, chan_lights, name, li.at(stage - 2)[cb:],
+            return indexed_read(m, pipe, chan_lights, name, li.at(stage - 2)[cb:],
                              f"{pre}_{name}", stage)
 
         def field3(stage, name):
-            return near_read(m, pipe, chan_lights, name, li.at(stage - 2)[cb:],
+            return indexed_read(m, pipe, chan_lights, name, li.at(stage - 2)[cb:],
                              f"{pre}_{name}", stage, elements=3)
 
         # ---- 2: the slot's light position (and whether the light is directional); 3:
@@ -567,7 +564,7 @@ class Lighting(wiring.Component):
         # the exponent: the spot light's or the material's, each chosen into a
         # register a stage earlier (both multiplexers and the choice in one clock were
         # the stage's limit)
-        shininess20 = near_read(m, pipe, mats, "shininess", mat.at(18), f"{pre}_shininess", 20)
+        shininess20 = indexed_read(m, pipe, mats, "shininess", mat.at(18), f"{pre}_shininess", 20)
         n21 = reg(Mux(sp20, field(20, "spot_exponent"), shininess20), name=f"{pre}_n21")
         n22 = reg(n21, name=f"{pre}_n22")
         cone22 = reg((chi >> (V + 1 - COS.frac)) >= field(21, "spot_cos_cutoff"),
