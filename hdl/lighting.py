@@ -93,6 +93,9 @@ def indexed_read(m, pipe, records, name, index, label, stage, *, elements=None):
                   for k in range(len(records))]
         out.append(pipe.reg(record_mux(values, index_copy),
                             name=f"{label}{'' if j is None else j}_{stage}"))
+    # and closed: a register built next (the index's own chain, extended when a later
+    # read asks for it) would have the copy's input and enable, and Yosys merged them
+    pipe.new_group()
     return out[0] if elements is None else out
 
 
