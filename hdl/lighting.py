@@ -81,7 +81,7 @@ def indexed_read(m, pipe, records, name, index, label, stage, *, elements=None):
     beside its multiplexer, registers loading every clock, as the light positions
     have, cost 3,336 flip-flops more at C = 1 and timed no better: at 020df3a 115.6,
     106.8 and 114.0 MHz on seeds 1-3 of ``python -m hdl.synth --unit stage_lighting_c1
-    --speeds 8 --router router2``, without them 109.8, 117.2 and 113.6.)
+    --speeds 8 --router router2``, without them 109.8, 117.2 and 113.6 at 4f42cf5.)
     ``elements``: an array field, read element by element (a multiplexer of views has
     no array layout); returns a list."""
     parts = [None] if elements is None else list(range(elements))
@@ -214,7 +214,7 @@ class Lighting(wiring.Component):
     DirectPhong tables (19,712) and the reciprocal table (19,456). Pipeline registers
     carry indices to stage 36-38 (the cube colours, 48 bits to stage 44, and each channel's
     diffuse term, 17 clocks, wait in block RAM: ``StallPipeline.ram_delay``); the state
-    is read through multiplexers indexed by the light and material indices: each read of
+    is read through multiplexers indexed by the light and material indices: each read of a
     light or material field by its own copy of the index (:func:`indexed_read`), and the
     light positions from a copy of the state that loads every clock. The
     stall enable is held in copies, one per LIGHTING_ENABLE_GROUP_BITS = 1,024 register
@@ -338,7 +338,10 @@ class Lighting(wiring.Component):
             m.d.sync += round1.eq(round_next)
             with m.If(~repeat):
                 m.d.sync += pay1.eq(self.i.payload)
-        m.d.sync += last1.eq(Mux(pipe.en, round_next, round1) == rounds_m1_next)
+        # (both compares from registers, the enable only choosing between them: with
+        # the enable before the compare, o.ready -> last1 was seed 3's limit at 50a4c92)
+        m.d.sync += last1.eq(Mux(pipe.en, round_next == rounds_m1_next,
+                                 round1 == rounds_m1_next))
         first = carry(round1 == 0, 1, "first")
         last = carry(last1, 1, "last")
         m.d.comb += pipe.qualifier.eq(last.at(46))
