@@ -458,13 +458,10 @@ class Lighting(wiring.Component):
         # have its constant bits optimised out of the case into a partial one
         chan_lights = [lights[c + C * t] for t in range(p.lights_per_channel)]
 
-        def field(stage, name):
+        def field(stage, name, elements=None):
+            """The slot's light record's field in a register of stage ``stage``."""
             return indexed_read(m, pipe, chan_lights, name, li.at(stage - 2)[cb:],
-                             f"{pre}_{name}", stage)
-
-        def field3(stage, name):
-            return indexed_read(m, pipe, chan_lights, name, li.at(stage - 2)[cb:],
-                             f"{pre}_{name}", stage, elements=3)
+                                f"{pre}_{name}", stage, elements=elements)
 
         # ---- 2: the slot's light position (and whether the light is directional); 3:
         # L = Lpos - P (19 bits: the difference of two 18-bit codes) or the directional
@@ -509,7 +506,7 @@ class Lighting(wiring.Component):
         # direction S (S1.14, aligned to S1.V), phase 1 with R^ (every product here and
         # below ``pipe.mul``: on ECP5 a MULT18X18D with its input and output registers)
         sp16 = sp.at(16)
-        spot_dir16 = field3(16, "spot_direction")
+        spot_dir16 = field(16, "spot_direction", elements=3)
         other = [Mux(sp16, Cat(Const(0, V - VECTOR.frac), spot_dir16[j]).as_signed(),
                      rh16[j]) for j in range(3)]
         pn18 = [pipe.mul(lh[j], nh16[j], name=f"{pre}_pn{j}18") for j in range(3)]
@@ -639,11 +636,11 @@ class Lighting(wiring.Component):
                    name=f"{pre}_fd41", shape=unsigned(ATT.width))
         fs41 = reg(round_shift(pipe.mul(f38, spec38, name=f"{pre}_fs40"), 15),
                    name=f"{pre}_fs41", shape=unsigned(ATT.width))
-        ambient38 = field3(38, "ambient")
+        ambient38 = field(38, "ambient", elements=3)
         a41 = [reg(round_shift(pipe.mul(f38, ambient38[j], name=f"{pre}_pa{j}40"), sh),
                    name=f"{pre}_a{j}41") for j in range(3)]
         # ---- 42-44: f diff * light diffuse, f spec * light specular
-        diffuse41, specular41 = field3(41, "diffuse"), field3(41, "specular")
+        diffuse41, specular41 = field(41, "diffuse", elements=3), field(41, "specular", elements=3)
         for j in range(3):
             sums["A"][j].append(pipe.delay(a41[j], 3, name=f"{pre}_a{j}"))
             sums["D"][j].append(reg(round_shift(pipe.mul(fd41, diffuse41[j],

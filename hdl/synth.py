@@ -1028,13 +1028,14 @@ def main(argv=None) -> int:
     ap.add_argument("--build", type=Path,
                     help="work directory, one folder per design (default: build/synth, "
                     "build/synth_whatif with --what-if-registers, build/synth_stages with "
-                    "--by-stage, build/synth_registered with --registered-ports)")
+                    "--by-stage, build/synth_registered with --registered-ports; _placed "
+                    "appended with --place-only)")
     ap.add_argument("--out", type=Path,
                     help="JSON report (default: build/reports/synth.json, "
                     "build/reports/synth_whatif.json with --what-if-registers, "
                     "build/reports/synth_stages.json with --by-stage, "
-                    "build/reports/synth_registered.json with --registered-ports); the "
-                    "table goes beside it, as .md")
+                    "build/reports/synth_registered.json with --registered-ports; _placed "
+                    "appended with --place-only); the table goes beside it, as .md")
     ap.add_argument("--synth-opts", default="",
                     help="extra options for synth_ecp5, given with '=' (e.g. "
                     "--synth-opts=-dff); default: none")
