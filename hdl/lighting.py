@@ -21,6 +21,7 @@ from model.lighting import (
     MATERIAL_FIELDS,
     MATERIALS,
     OPERAND,
+    OUTPUT_CREDITS,
     OUTPUT_FIELDS,
     Q_FORMAT,
     STATE_SETTLE,
@@ -32,14 +33,10 @@ _ACC = Fixed(ACC_BITS, ACC_FRAC, False)
 
 __all__ = ["LIGHTING_LATENCY", "LIGHT_LAYOUT", "MATERIAL_LAYOUT", "Lighting", "record_layout"]
 
-#: Register stages of the lighting pipeline (a pixel's result leaves LIGHTING_LATENCY +
-#: K - 1 enabled clocks after it was accepted, K = its rounds).
+#: Register stages of the lighting pipeline (a pixel's last round leaves them
+#: LIGHTING_LATENCY + K - 1 clocks after the pixel was accepted, K = its rounds; its
+#: result is at ``o`` two clocks later, through the output FIFO).
 LIGHTING_LATENCY = 52
-
-#: Register bits per copy of the stall enable (``StallPipeline``'s ``group_bits``): one
-#: enable net to the whole stage (some 13,000 register bits with the multipliers' at
-#: C = 1) was its slowest path, 10.1 ns of routing.
-LIGHTING_ENABLE_GROUP_BITS = 1024
 
 
 def record_layout(fields: dict) -> data.StructLayout:
@@ -74,8 +71,8 @@ LIGHT_LAYOUT = record_layout(LIGHT_FIELDS)
 def indexed_read(m, pipe, records, name, index, label, stage, *, elements=None):
     """Field ``name`` of ``records[index]`` in a register of stage ``stage``, where
     ``index`` is the record index at stage ``stage - 2``: chosen at ``stage - 1`` by
-    this read's own copy of the index (on an enable copy of its own, so that Yosys
-    keeps it). Behind the one index register that every read shared, the multiplexers'
+    this read's own copy of the index (``keep``: Yosys would merge the copies).
+    Behind the one index register that every read shared, the multiplexers'
     routing was the stage's limit, read after read (k1, the spot direction, the
     exponent, the light and material colours). (A copy of each field of every record
     beside its multiplexer, registers loading every clock, as the light positions
@@ -85,17 +82,13 @@ def indexed_read(m, pipe, records, name, index, label, stage, *, elements=None):
     ``elements``: an array field, read element by element (a multiplexer of views has
     no array layout); returns a list."""
     parts = [None] if elements is None else list(range(elements))
-    pipe.new_group()
-    index_copy = pipe.reg(index, name=f"{label}_index{stage - 1}")
+    index_copy = pipe.reg(index, name=f"{label}_index{stage - 1}", keep=True)
     out = []
     for j in parts:
         values = [getattr(records[k], name) if j is None else getattr(records[k], name)[j]
                   for k in range(len(records))]
         out.append(pipe.reg(record_mux(values, index_copy),
                             name=f"{label}{'' if j is None else j}_{stage}"))
-    # and closed: a register built next (the index's own chain, extended when a later
-    # read asks for it) would have the copy's input and enable, and Yosys merged them
-    pipe.new_group()
     return out[0] if elements is None else out
 
 
@@ -110,8 +103,8 @@ class _End:
 class _Carry:
     """A value and its delayed copies, registered once per stage as needed."""
 
-    def __init__(self, pipe, value, stage: int, name: str):
-        self.pipe, self.name = pipe, name
+    def __init__(self, pipe, value, stage: int, name: str, keep=False):
+        self.pipe, self.name, self.keep = pipe, name, keep
         self.stages = {stage: value}
 
     def at(self, stage: int):
@@ -121,7 +114,7 @@ class _Carry:
                 raise ValueError(f"{self.name} is not kept at stage {stage}")
             value = self.stages[last]
             for k in range(last + 1, stage + 1):
-                value = self.pipe.reg(value, name=f"{self.name}_{k}")
+                value = self.pipe.reg(value, name=f"{self.name}_{k}", keep=self.keep)
                 self.stages[k] = value
         return self.stages[stage]
 
@@ -169,13 +162,23 @@ class Lighting(wiring.Component):
     (phase 0 computes its spot factor c^e with the channel's one DirectPhong unit and
     leaves it in a register; phase 1, the next clock, computes diff, the specular term
     and the colours and multiplies the spot factor in). So a pixel takes K = max(1, max
-    over channels of its slots) clocks: the first stage holds the pixel for K enabled
-    clocks, issuing one round per clock, with ``i.ready`` low for the first K - 1. The
+    over channels of its slots) clocks: the first stage holds the pixel for K clocks,
+    issuing one round per clock, with ``i.ready`` low for the first K - 1. The
     rounds' contributions are summed over the channels and accumulated over the rounds;
-    only the last round leaves as an output. Throughput one pixel per K clocks (K = 1:
-    one per clock) when ``o`` is not stalled; latency LIGHTING_LATENCY + K - 1 = 51 + K
-    enabled clocks. K at C = 2: 8 local lights 4 clocks, 4 spot lights 4, 1 or 2 local
-    lights 1; reflectance mode always 1.
+    only the last round leaves as an output. K at C = 2: 8 local lights 4 clocks, 4
+    spot lights 4, 1 or 2 local lights 1; reflectance mode always 1.
+
+    Flow. The pipeline never stalls (``StallPipeline(credits=OUTPUT_CREDITS)``): every
+    register loads at every clock, and a pixel's result goes from the last stage into
+    an output FIFO of OUTPUT_CREDITS = 63 words, at ``o`` (first word fall through)
+    two clocks after it was written: latency LIGHTING_LATENCY + K + 1 = 53 + K clocks
+    when ``o`` is ready. A pixel is taken only while fewer than OUTPUT_CREDITS pixels
+    are in the stage or its FIFO (a registered count; ``i.ready`` is a function of
+    registers only), so the FIFO never overflows and ``o.ready`` reaches nothing but
+    the FIFO's read side and the count. Throughput one pixel per K clocks while ``o``
+    is ready (a pixel holds its credit 55 clocks at K = 1, fewer than 63); a stalled
+    ``o`` fills the FIFO, then ``i.ready`` goes low. ``model.lighting.LightingCycleModel``
+    is this rule, clock by clock.
 
     Pipeline (stage: what; DSPs at the defaults; every product ``pipe.mul``, on ECP5 a
     MULT18X18D with its input and output registers; at most one carry chain between two
@@ -216,12 +219,10 @@ class Lighting(wiring.Component):
     diffuse term, 17 clocks, wait in block RAM: ``StallPipeline.ram_delay``); the state
     is read through multiplexers indexed by the light and material indices: each read of a
     light or material field by its own copy of the index (:func:`indexed_read`), and the
-    light positions from a copy of the state that loads every clock. The
-    stall enable is held in copies, one per LIGHTING_ENABLE_GROUP_BITS = 1,024 register
-    bits, each from its own copy of the valid chain (``StallPipeline``; each axis of
-    L = Lpos - P has one, with its own copy of the slot index, each light field read,
-    with its index, and each of the three sums over the rounds, with its own copy of
-    "first").
+    light positions from a copy of the state that loads every clock. Copies of one
+    register that split a fanout are ``keep`` (``StallPipeline.reg``): each field read's
+    index, each axis of L = Lpos - P's slot index, each of the three sums over the
+    rounds' "first". The output FIFO is 63 x 72 bits of memory (a DP16KD pair on ECP5).
     """
 
     latency = LIGHTING_LATENCY
@@ -249,16 +250,20 @@ class Lighting(wiring.Component):
         C = p.light_channels
         L = self.latency
         pi = _End("pipe_i")
-        # only a pixel's last round is valid past the accumulators (stage 47 on): the
-        # others leave silently, and the enable is the plain ~o.valid | o.ready of
-        # registers of the stage's own group (not behind a shared "last" register)
-        pipe = StallPipeline(m, pi, self.o, L, platform=platform,
-                             group_bits=LIGHTING_ENABLE_GROUP_BITS, qualify=46)
-        self._pipe = pipe  # for a formal bench: pipe.copies_agree()
+        # A pipeline that never stalls: its registers load at every clock and its
+        # results wait in an output FIFO of OUTPUT_CREDITS words; a pixel is taken
+        # only while fewer than that many are in the stage. With a stall enable,
+        # ~o.valid | o.ready to some 14,000 register bits, the enable was the stage's
+        # limit however it was copied (90.1 MHz at d719534, seed 3: o.ready to the
+        # input register's load enable, 10.35 of 11.10 ns routing). Only a pixel's last
+        # round is valid past the accumulators (stage 47 on): the others leave silently.
+        pipe = StallPipeline(m, pi, self.o, L, platform=platform, qualify=46,
+                             credits=OUTPUT_CREDITS)
+        self._pipe = pipe  # for a formal bench: the valid bits, the count, the FIFO
         reg = pipe.reg
 
-        def carry(value, stage, name):
-            return _Carry(pipe, value, stage, name)
+        def carry(value, stage, name, keep=False):
+            return _Carry(pipe, value, stage, name, keep)
 
         # ---- schedule: per channel, the active slots and their ranks, from the state
         # alone, through STATE_SETTLE register stages that load at every clock (the
@@ -320,7 +325,7 @@ class Lighting(wiring.Component):
         m.d.sync += settling.eq(Cat(Const(1, 1), settling[:-1]))
         settled = settling[-1]
 
-        # ---- 1: issue. The pixel stays in stage 1 for K enabled clocks.
+        # ---- 1: issue. The pixel stays in stage 1 for K clocks.
         pay1 = Signal(self.input_layout, name="pay1")
         round1 = Signal(range(p.max_rounds), name="round1")
         # last1 = (round1 == rounds_m1) at every clock, a register from both's next
@@ -328,24 +333,23 @@ class Lighting(wiring.Component):
         # the stage's limit
         last1 = Signal(init=1, name="last1")
         repeat = pipe.valid[0] & ~last1
-        m.d.comb += [pi.valid.eq(repeat | (self.i.valid & settled)),
-                     self.i.ready.eq(pipe.en & ~repeat & settled)]
-        # the round stage 1 holds from the next enabled clock on; the channels register
-        # its slot at the same edge as round1 (a pixel enters stage 1 with round 0)
+        m.d.comb += [self.i.ready.eq(pipe.credit & ~repeat & settled),
+                     pi.valid.eq(repeat | (self.i.valid & self.i.ready)),
+                     pipe.take.eq(self.i.valid & self.i.ready)]
+        # the round stage 1 holds from the next clock on; the channels register its
+        # slot at the same edge as round1 (a pixel enters stage 1 with round 0)
         round_next = Signal(range(p.max_rounds), name="round_next")
         m.d.comb += round_next.eq(Mux(repeat, round1 + 1, 0))
-        with m.If(pipe.en):
-            m.d.sync += round1.eq(round_next)
-            with m.If(~repeat):
-                m.d.sync += pay1.eq(self.i.payload)
-        # (both compares from registers, the enable only choosing between them: with
-        # the enable before the compare, o.ready -> last1 was seed 3's limit at 50a4c92)
-        m.d.sync += last1.eq(Mux(pipe.en, round_next == rounds_m1_next,
-                                 round1 == rounds_m1_next))
+        m.d.sync += [round1.eq(round_next), last1.eq(round_next == rounds_m1_next)]
+        with m.If(~repeat):
+            m.d.sync += pay1.eq(self.i.payload)
         first = carry(round1 == 0, 1, "first")
         last = carry(last1, 1, "last")
         m.d.comb += pipe.qualifier.eq(last.at(46))
-        mat = carry(pay1.material, 1, "mat")
+        self._last = [last1, *(last.at(k) for k in range(2, 47))]  # for a formal bench
+        # (kept, as the light index: a read's copy of the index would be merged with
+        # the chain's register of the same stage)
+        mat = carry(pay1.material, 1, "mat", keep=True)
 
         # ---- shared normalisers, from stage 1 to 14 (then one more register)
         nh = normalize_stages(m, pipe, [pay1.nx, pay1.ny, pay1.nz], p.norm_n, prefix="nrm_n")
@@ -372,10 +376,9 @@ class Lighting(wiring.Component):
         acc46 = {}
         for key in "ADS":
             acc46[key] = []
-            # each sum's own copy of "first" (on an enable copy of its own, so that Yosys
-            # keeps it): one register selecting for all nine accumulators was the limit
-            pipe.new_group()
-            first45 = reg(first.at(44), name=f"first{key}45")
+            # each sum's own copy of "first" (kept): one register selecting for all
+            # nine accumulators was the limit
+            first45 = reg(first.at(44), name=f"first{key}45", keep=True)
             for j in range(3):
                 if key == "A":  # global ambient, UQ1.11 -> UQ.20
                     init = self.global_ambient[j] << (ACC_FRAC - COLOR.frac)
@@ -422,7 +425,7 @@ class Lighting(wiring.Component):
             for name, v in ((f"base_{ch}", b51[j]), (f"spec_{ch}", s51[j])):
                 out = reg(saturate(m, round_shift(v, OPERAND.frac), COLOR, f"{name}51")[0],
                           name=f"{name}52")
-                m.d.comb += self.o.payload[name].eq(out)
+                m.d.comb += pipe.out[name].eq(out)
         return m
 
     def _channel(self, m, pipe, c, chan, round_next, pay1, mat, nh16, rh16, sums, carry):
@@ -436,21 +439,20 @@ class Lighting(wiring.Component):
         # registered with the round (from the round the stage holds next), so that
         # stage 1's record multiplexer starts from registers
         hit_any = Signal(name=f"{pre}_slot1")
-        t1 = Signal(range(p.lights_per_channel), name=f"{pre}_t1")
+        t1 = Signal(range(p.lights_per_channel), name=f"{pre}_t1", attrs={"keep": 1})
         sp1 = Signal(name=f"{pre}_sp1")  # the spot phase (phase 0) of a spot light
         hits = []
         for act, rank, t, spot_phase in chan:
             hits.append((act & (rank == round_next), t, spot_phase))
         t_bits = [Cat(*(h & ((t >> b) & 1) for h, t, _ in hits)).any()
                   for b in range(len(t1))]
-        with m.If(pipe.en):
-            m.d.sync += [hit_any.eq(Cat(*(h for h, _, _ in hits)).any()),
-                         t1.eq(Cat(*t_bits)),
-                         sp1.eq(Cat(*(h for h, _, sph in hits if sph)).any())]
+        m.d.sync += [hit_any.eq(Cat(*(h for h, _, _ in hits)).any()),
+                     t1.eq(Cat(*t_bits)),
+                     sp1.eq(Cat(*(h for h, _, sph in hits if sph)).any())]
         # record index l = c + C t: its low bits are the constant c
         cb = (C - 1).bit_length()
         li1 = Cat(Const(c, cb), t1) if cb else t1
-        li = carry(li1, 1, f"{pre}_li")
+        li = carry(li1, 1, f"{pre}_li", keep=True)
         sv = carry(hit_any, 1, f"{pre}_sv")
         sp = carry(sp1, 1, f"{pre}_sp")
 
@@ -478,14 +480,12 @@ class Lighting(wiring.Component):
                          copy.position.eq(light.position)]
             near.append(copy)
         # Each axis's multiplexer reads its own copy of the slot index (with the
-        # slot, on an enable copy of its own, so that Yosys keeps the copies): one
-        # index register drove the selects of all three (some 400 LUT inputs)
+        # slot, kept): one index register drove the selects of all three (some 400
+        # LUT inputs)
         mags, negs = [], []
         for j, (a, pos) in enumerate(zip("xyz", (pay1.px, pay1.py, pay1.pz), strict=True)):
-            pipe.new_group()
-            t_axis = Signal.like(t1, name=f"{pre}_t1{a}")
-            with m.If(pipe.enable(len(t1))):
-                m.d.sync += t_axis.eq(Cat(*t_bits))
+            t_axis = Signal.like(t1, name=f"{pre}_t1{a}", attrs={"keep": 1})
+            m.d.sync += t_axis.eq(Cat(*t_bits))
             r1 = record_mux(near, t_axis)
             lpos2 = reg(r1.position[j], name=f"{pre}_lpos{a}2")
             dir2 = reg(r1.directional, name=f"{pre}_dir{a}2")
@@ -618,7 +618,7 @@ class Lighting(wiring.Component):
         sp35 = sp.at(35)
         cone35 = pipe.delay(cone22, 13, name=f"{pre}_cone")
         spot_prev = Signal(unsigned(16), name=f"{pre}_spot_prev")
-        with m.If(pipe.en & pipe.valid[34] & sp35):
+        with m.If(pipe.valid[34] & sp35):
             m.d.sync += spot_prev.eq(Mux(cone35, y35, 0))
         spot35 = Mux(field(35, "spot"), spot_prev, 1 << 15)
         live37 = pipe.delay(sv.at(35) & ~sp35, 2, name=f"{pre}_live")

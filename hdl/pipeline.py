@@ -17,6 +17,13 @@ reads its own registers). Every copy holds the same values in every reachable st
 therefore has one ready path through all of them. That is cheap and exact at unit
 level; the pixel pipeline decides where to cut the path with skid buffers.
 
+With ``credits`` the pipeline never stalls: its registers load at every clock (no
+enable at all), its last stage writes into an output FIFO, and the unit takes a new
+item only while fewer than ``credits`` items are in it or in the FIFO (a registered
+count, so ``i.ready`` is a register and ``o.ready`` only reaches the FIFO's read side
+and the count). In the lighting stage, 14,000 register bits, the enable from
+``o.ready`` was the limiting path however it was copied.
+
 Multiplies: ``pipe.mul`` is a product with its operands and its result registered,
 which on ECP5 becomes one MULT18X18D holding both registers (``hdl/ecp5.py``) when the
 pipeline is built with the unit's ``platform``; it refuses an operand wider than 18
@@ -29,6 +36,7 @@ Tables: ``pipe.rom`` reads a ROM through a register (on ECP5 the DP16KD's own).
 """
 
 from amaranth.hdl import Cat, Const, Mux, Shape, Signal, Value, ValueCastable
+from amaranth.lib import fifo
 from amaranth.utils import ceil_log2
 
 from hdl.ecp5 import registered_delay, registered_mul, registered_rom
@@ -61,17 +69,32 @@ class StallPipeline:
         signal the unit drives with a value of stage k - 1 (the lighting stage: only a
         pixel's last round goes past its accumulators). An item so dropped still
         advances; it just no longer holds the pipeline when ``o`` is not ready.
+    credits : int, optional
+        A pipeline that never stalls (see the module text): ``en`` is the constant 1,
+        the last stage writes into a first-word-fall-through FIFO
+        (``amaranth.lib.fifo.SyncFIFOBuffered`` of depth ``credits + 1``: an item
+        written is at ``o`` two clocks later), and ``credit`` is high while fewer
+        than ``credits`` items are counted in the unit. The unit drives the valid
+        chain's input ``i.valid`` itself (high only for an item it may issue) and
+        ``take`` (an item that will leave enters: the count's increment); ``i.ready``
+        is ``credit``. Not with ``group_bits``: with no enable there is nothing to
+        copy.
 
     Members
     -------
     en : Signal
-        The enable of the first copy; also ``i.ready``.
+        The enable of the first copy; also ``i.ready``. With ``credits``: Const(1).
     valid : Signal(latency)
         The valid bit of each stage (the first copy's).
+    out : the last stage's payload, which the unit drives: ``o.payload``, or with
+        ``credits`` the FIFO's input.
+    credit, take : Signal, with ``credits`` only (see above); ``count``: the items
+        in the unit and its FIFO; ``overflow``: a write the FIFO refused (never, by the
+        count: a formal check asserts it).
     """
 
     def __init__(self, m, i, o, latency: int, *, platform=None, group_bits=None,
-                 qualify=None):
+                 qualify=None, credits=None):
         if latency < 1:
             raise ValueError(f"latency must be at least 1, not {latency}")
         if group_bits is not None and group_bits < 1:
@@ -79,16 +102,49 @@ class StallPipeline:
         if qualify is not None and not 1 <= qualify < latency:
             raise ValueError(f"qualify must be a stage index in [1, {latency}), "
                              f"not {qualify}")
+        if credits is not None and (not isinstance(credits, int) or credits < 1):
+            raise ValueError(f"credits must be a positive int, not {credits!r}")
+        if credits is not None and group_bits is not None:
+            raise ValueError("credits and group_bits exclude each other: a pipeline "
+                             "with credits has no enable to copy")
         self.m = m
         self.platform = platform
         self.latency, self.group_bits, self.qualify = latency, group_bits, qualify
+        self.credits = credits
         self.qualifier = Signal(name="qualifier") if qualify is not None else None
         self._i_valid, self._o_ready = i.valid, o.ready
         self._copies = []
         self._group_fill = 0
-        self.en, self.valid = Signal(name="en"), Signal(latency, name="valid")
-        self._new_copy(self.en, self.valid)
-        m.d.comb += [i.ready.eq(self.en), o.valid.eq(self.valid[-1])]
+        self.valid = Signal(latency, name="valid")
+        if credits is None:
+            self.en = Signal(name="en")
+            self._new_copy(self.en, self.valid)
+            m.d.comb += [i.ready.eq(self.en), o.valid.eq(self.valid[-1])]
+            self.out = o.payload
+            return
+        self.en = Const(1, 1)
+        m.d.sync += self.valid.eq(self._shifted(self.valid))
+        self._copies.append((self.en, self.valid))
+        self.out = Signal(o.payload.shape(), name="out")
+        m.submodules.out_fifo = self.out_fifo = out_fifo = fifo.SyncFIFOBuffered(
+            width=len(Value.cast(self.out)), depth=credits + 1)
+        self.credit = Signal(init=1, name="credit")
+        self.take = Signal(name="take")
+        self.count = Signal(range(credits + 1), name="count")
+        self.overflow = Signal(name="overflow")
+        pop = o.valid & o.ready
+        count_next = Signal.like(self.count, name="count_next")
+        m.d.comb += [
+            out_fifo.w_data.eq(self.out),
+            out_fifo.w_en.eq(self.valid[-1]),
+            self.overflow.eq(self.valid[-1] & ~out_fifo.w_rdy),
+            o.valid.eq(out_fifo.r_rdy),
+            o.payload.eq(out_fifo.r_data),
+            out_fifo.r_en.eq(o.ready),
+            i.ready.eq(self.credit),
+            count_next.eq(self.count + self.take - pop),
+        ]
+        m.d.sync += [self.count.eq(count_next), self.credit.eq(count_next < credits)]
 
     def _new_copy(self, en, valid):
         """Drive ``en`` and ``valid`` as a copy of the enable and its valid chain,
@@ -108,7 +164,7 @@ class StallPipeline:
     def enable(self, bits: int) -> Signal:
         """The enable for ``bits`` more register bits: the current group's copy, or a
         new copy once the group holds ``group_bits`` (a register is never split)."""
-        if self.group_bits is None:
+        if self.group_bits is None or self.credits is not None:
             return self.en
         if self._group_fill and self._group_fill + bits > self.group_bits:
             k = len(self._copies)
@@ -134,14 +190,18 @@ class StallPipeline:
         true in every reachable state, for a formal check to assert."""
         return Cat(*(v == self.valid for _, v in self._copies[1:]), Const(1, 1)).all()
 
-    def reg(self, value, *, name: str, shape=None) -> Signal:
+    def reg(self, value, *, name: str, shape=None, keep=False) -> Signal:
         """A register of ``value`` that loads when the pipeline advances.
 
         A struct view keeps its layout (the register is a view of the same layout).
+        ``keep``: a copy of another register (to split a fanout) that synthesis must
+        not merge with it: the signal carries Yosys's ``keep`` attribute, which
+        ``hdl.synth`` puts on the flip-flops that drive it (Yosys merges registers of
+        the same input and enable otherwise; a flow of one's own must do the same).
         """
         if shape is None:
             shape = value.shape() if isinstance(value, ValueCastable) else Value.cast(value).shape()
-        sig = Signal(shape, name=name)
+        sig = Signal(shape, name=name, attrs={"keep": 1} if keep else {})
         with self.m.If(self.enable(len(Value.cast(sig)))):
             self.m.d.sync += sig.eq(value)
         return sig

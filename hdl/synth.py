@@ -689,8 +689,14 @@ def run_yosys(run: Run, yosys: str, work: Path, synth_opts: str,
                  f"synth_ecp5 {synth_opts} -top {top} -run map_cells: -json {top}.json; ")
     else:
         synth = f"synth_ecp5 {synth_opts} -top {top} -json {top}.json; "
+    # A register marked as a copy (``StallPipeline.reg(keep=True)``, the ``keep``
+    # attribute on its signal) keeps its flip-flops: Yosys merges flip-flops of the same
+    # input and enable, and respects ``keep`` on the cell only, not on the wire.
+    verilog = work / f"{top}.v"
+    keep = ("proc; setattr -set keep 1 a:keep %ci1:+$dff[Q] t:$dff %i; "
+            if verilog.exists() and "(* keep" in verilog.read_text() else "")
     script = (f"read_verilog {top}.v; write_rtlil {top}_pre.il; design -reset; "
-              f"read_rtlil {top}_pre.il; {synth}"
+              f"read_rtlil {top}_pre.il; {keep}{synth}"
               "tee -q -o stat.txt stat; tee -q -o stat.json stat -json")
     t0 = time.monotonic()
     proc = subprocess.run([yosys, "-q", "-l", "yosys.log", "-p", script], cwd=work,

@@ -33,6 +33,7 @@ from hdl.reflect import ReflectedRay
 from hdl.skid import SkidBuffer
 from hdl.texture_sampler import TextureSampler
 from model.formats import DEPTH
+from model.lighting import OUTPUT_CREDITS
 from model.render import PipelineParams
 
 __all__ = ["MAP_BANKS", "SHADING_UNITS", "SKID_BEFORE", "VisaPlusCore", "VisaPlusSim",
@@ -44,8 +45,9 @@ MAP_BANKS = ("bump", "texture", "environment", "diffuse", "specular")
 DEPTH_MEMORY = 4 * len(MAP_BANKS)
 COLOR_MEMORY = DEPTH_MEMORY + 1
 
-#: The side channel of the lighting stage holds more fragments than its pipeline can.
-LIGHTING_FIFO_DEPTH = 64
+#: The side channel of the lighting stage holds as many fragments as the stage can (its
+#: credits: ``model.lighting.OUTPUT_CREDITS``), one more for a round number.
+LIGHTING_FIFO_DEPTH = OUTPUT_CREDITS + 1
 
 #: The units after the perspective unit, in pipeline order.
 SHADING_UNITS = ("bump", "reflect", "texture", "environment", "diffuse", "specular",

@@ -151,6 +151,7 @@ __all__ = [
     "MATERIALS",
     "MATERIAL_FIELDS",
     "MODES",
+    "OUTPUT_CREDITS",
     "OUTPUT_FIELDS",
     "Q_FORMAT",
     "STATE_SETTLE",
@@ -819,23 +820,33 @@ def lighting_reference(p: LightingParams, inputs: dict, state: dict) -> dict:
 #: the state must be in place before a pixel arrives.
 STATE_SETTLE = 2 + (2 * LIGHTS - 1).bit_length()
 
+#: Words of the lighting stage's output FIFO, and so the most pixels it holds at once
+#: (``hdl/lighting.py``, "Flow"): more than the 55 clocks a pixel holds its credit at
+#: K = 1 (taken, 52 stages, two clocks through the FIFO, out), so that a stage whose
+#: output is ready takes a pixel at every clock; 63 + 1 for the output register is a
+#: 64-word FIFO, and the fragment stage's side FIFO around it has 64 words.
+OUTPUT_CREDITS = 63
+
 
 class LightingCycleModel:
     """Predicts the stream outputs of the lighting stage, clock by clock.
 
-    The stage is a global-stall pipeline of ``latency`` stages (en = ~o.valid | o.ready)
-    whose first stage issues each accepted pixel ``rounds`` times, on consecutive enabled
-    clocks: while the pixel in stage 1 has rounds left, ``i.ready`` is low and the next
-    round enters instead of a new pixel. Only a pixel's last round is an output, so
-    ``o.valid`` is high when the last stage holds a last round. ``i.ready`` is also low
-    in the first ``settle`` clocks after reset (enabled or not; the hardware's
-    STATE_SETTLE, while its schedule registers take in the state). With ``rounds`` = 1
-    and ``settle`` = 0 this is exactly ``model.pipeline.StallPipelineModel``. Slots hold
-    (token, round) or None.
+    The stage (``hdl/lighting.py``, "Flow") is a pipeline of ``latency`` stages that
+    advances at every clock, whose first stage issues each accepted pixel ``rounds``
+    times on consecutive clocks (while the pixel in stage 1 has rounds left, ``i.ready``
+    is low and the next round enters instead of a new pixel). A pixel's last round,
+    leaving the last stage, is written into the output FIFO
+    (``amaranth.lib.fifo.SyncFIFOBuffered`` of depth ``credits + 1``: ``credits`` words
+    of memory, read ahead into an output register, ``o.valid`` its valid bit), and
+    ``i.ready`` is also low while ``credits`` pixels are counted in the stage (taken,
+    not yet out of ``o``), and in the first ``settle`` clocks after reset (the
+    hardware's STATE_SETTLE, while its schedule registers take in the state). Slots
+    hold (token, round) or None.
     """
 
-    def __init__(self, latency: int, rounds: int, settle: int = STATE_SETTLE):
-        for name, value in (("latency", latency), ("rounds", rounds)):
+    def __init__(self, latency: int, rounds: int, settle: int = STATE_SETTLE,
+                 credits: int = OUTPUT_CREDITS):
+        for name, value in (("latency", latency), ("rounds", rounds), ("credits", credits)):
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a positive int, not {value!r}")
         if not isinstance(settle, int) or settle < 0:
@@ -843,38 +854,48 @@ class LightingCycleModel:
         self.latency = latency
         self.rounds = rounds
         self.settle = settle
+        self.credits = credits
         self.slots: list = [None] * latency
+        self.count = 0          # pixels taken and not yet out of o
+        self.fifo: list = []    # the FIFO's memory words, oldest first
+        self.out = None         # the output register's token, None when empty
 
     def busy(self) -> bool:
-        """Stage 1 holds a pixel with rounds left, or the schedule is still settling
-        (so ``i.ready`` is low)."""
+        """``i.ready`` is low: stage 1 holds a pixel with rounds left, the schedule is
+        still settling, or ``credits`` pixels are in the stage."""
         head = self.slots[0]
-        return self.settle > 0 or (head is not None and head[1] < self.rounds - 1)
+        return (self.settle > 0 or (head is not None and head[1] < self.rounds - 1)
+                or self.count >= self.credits)
 
     def outputs(self, out_ready: bool) -> tuple[bool, object, bool]:
         """(o.valid, token at the output, i.ready) during the current clock."""
-        tail = self.slots[-1]
-        out_valid = tail is not None and tail[1] == self.rounds - 1
-        en = (not out_valid) or bool(out_ready)
-        return out_valid, tail[0] if out_valid else None, en and not self.busy()
+        return self.out is not None, self.out, not self.busy()
 
     def clock(self, in_valid: bool, in_token, out_ready: bool) -> bool:
         """Advance one clock edge; returns whether the input was accepted."""
-        out_valid = self.slots[-1] is not None and self.slots[-1][1] == self.rounds - 1
-        en = (not out_valid) or bool(out_ready)
+        out_ready = bool(out_ready)
+        _, _, ready = self.outputs(out_ready)
+        accepted = ready and bool(in_valid)
+        popped = self.out is not None and out_ready
+        tail = self.slots[-1]
+        write = tail is not None and tail[1] == self.rounds - 1
+        if write and len(self.fifo) >= self.credits:
+            raise AssertionError("the output FIFO overflowed: the credit rule is broken")
+        # the read ahead takes a word written at an earlier edge
+        if self.fifo and (self.out is None or out_ready):
+            self.out = self.fifo.pop(0)
+        elif out_ready:
+            self.out = None
+        if write:
+            self.fifo.append(tail[0])
+        self.count += int(accepted) - int(popped)
+        head0 = self.slots[0]
+        if self.settle == 0 and head0 is not None and head0[1] < self.rounds - 1:
+            head = (head0[0], head0[1] + 1)
+        else:
+            head = (in_token, 0) if accepted else None
         if self.settle > 0:
             self.settle -= 1
-            if en:
-                self.slots = [None, *self.slots[:-1]]
-            return False
-        if not en:
-            return False
-        if self.busy():
-            head = (self.slots[0][0], self.slots[0][1] + 1)
-            accepted = False
-        else:
-            head = (in_token, 0) if in_valid else None
-            accepted = bool(in_valid)
         self.slots = [head, *self.slots[:-1]]
         return accepted
 

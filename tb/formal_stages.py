@@ -40,12 +40,16 @@ variable-rate stages, with rules of their own:
   of the control state agreeing); no fragment without a record with rows taken since
   the unit was last idle; ``busy`` low means no fragment and ``i.ready``; (long) x
   within [0, x_max] for every record (at narrow and at the default widths).
-* lighting (one pixel per K clocks): (long) stall rule (2-induction); a reference of the
-  documented schedule from the state ports alone (K = max(1, max over channels of the
-  enabled lights plus the spot lights) in directphong mode, 1 in reflectance mode):
-  ``i.ready`` equals the reference's at every clock (a new pixel every K enabled
-  clocks), and (long) so does ``o.valid``: every pixel leaves exactly once, in order,
-  L + K - 1 enabled clocks after it was taken.
+* lighting (one pixel per K clocks, a pipeline that never stalls, results in an output
+  FIFO): the credit rule's invariant (1-induction: the count of pixels taken and not
+  yet out is the pixels in the pipeline with a result to write plus the FIFO's words,
+  and the FIFO never refuses a write); (long) stall rule (2-induction, with it); a
+  reference of the documented schedule from the state ports alone (K = max(1, max
+  over channels of the enabled lights plus the spot lights) in directphong mode, 1 in
+  reflectance mode, and no pixel while OUTPUT_CREDITS are in the stage): ``i.ready``
+  equals the reference's at every clock, and (long) so does the last stage's valid
+  bit: every pixel's last round leaves the pipeline exactly once, in order, L + K - 1
+  clocks after it was taken.
 * fragment stages (``hdl/fragment.py``, both kinds VisaPlusCore builds): with a
   sequence number in ``x``, side data leaves with its own fragment, once, in order:
   the reflect stage's delay line (with the stream rules; the stall rule long) and
@@ -84,6 +88,7 @@ from amaranth.hdl import Cat, Const, Module, Mux, Shape, Signal, Value, signed, 
 from amaranth.lib import data, wiring
 
 from hdl.arctan import ARCTAN_LATENCY
+from model.lighting import OUTPUT_CREDITS
 from model.lighting import STATE_SETTLE as _LIGHTING_SETTLE
 from tb.formal import (
     CONTROL_ARGS,
@@ -663,11 +668,25 @@ def rasterizer_x_range(b: Bench) -> None:
 
 # --------------------------------------------------------------------- lighting
 
-class PipelineCopies(_CopiesAgree):
-    """A unit built on a ``StallPipeline`` with copies of its enable (``group_bits``),
-    whose ``copies_agree`` says that every copy's valid chain holds the first's
-    (``StallPipeline.copies_agree``). The pipeline is built when the unit elaborates,
-    so this wrapper elaborates it itself and reads the pipeline (``inner._pipe``)."""
+class LightingCredits(wiring.Component):
+    """The lighting stage with its ports and six more outputs from inside it, for the
+    credit rule (``hdl/lighting.py``, "Flow"): ``count``, the pipeline's count of pixels
+    taken and not yet out; ``pending``, the pixels in the pipeline that have a result
+    to write (stage 1's pixel, the last rounds of stages 2-46, every valid item of
+    47-52: only last rounds pass the accumulators); ``level``, the output FIFO's words;
+    ``overflow``, a write the FIFO refused; ``credit``, the register ``i.ready`` is
+    formed from; and ``exit_valid``, the last stage's valid bit. The pipeline is built
+    when the unit elaborates, so this wrapper elaborates it itself and reads it
+    (``inner._pipe``, ``inner._last``)."""
+
+    def __init__(self, inner):
+        self.inner, self.params, self.latency = inner, inner.params, inner.latency
+        members = dict(inner.signature.members)
+        credits = range(OUTPUT_CREDITS + 1)
+        members.update(count=wiring.Out(credits), pending=wiring.Out(credits),
+                       level=wiring.Out(range(OUTPUT_CREDITS + 2)), overflow=wiring.Out(1),
+                       exit_valid=wiring.Out(1), credit=wiring.Out(1))
+        super().__init__(members)
 
     def elaborate(self, platform):
         m = Module()
@@ -683,14 +702,29 @@ class PipelineCopies(_CopiesAgree):
                 m.d.comb += value.eq(mine[path])
             else:
                 m.d.comb += mine[path].eq(value)
-        m.d.comb += self.copies_agree.eq(self.inner._pipe.copies_agree())
+        pipe, last = self.inner._pipe, self.inner._last
+        v = pipe.valid
+        # stage s's valid bit is v[s - 1]; last[s - 1] is stage s's "last round" (1..46)
+        terms = [v[0], *(v[s - 1] & last[s - 1] for s in range(2, 47)),
+                 *(v[s - 1] for s in range(47, self.latency + 1))]
+        m.d.comb += [self.count.eq(pipe.count), self.pending.eq(sum(terms)),
+                     self.level.eq(pipe.out_fifo.level), self.overflow.eq(pipe.overflow),
+                     self.exit_valid.eq(v[-1]), self.credit.eq(pipe.credit)]
         return m
 
 
-def copies_agree(b: Bench) -> None:
-    """The copies of the unit's stall enable agree (``PipelineCopies``): true from reset,
-    and what an induction needs to hold every group's registers together."""
-    b.check(b.dut.copies_agree, "the copies of the stall enable agree")
+def lighting_credits(b: Bench) -> None:
+    """The credit rule's invariant: the count is the pixels in the pipeline that have a
+    result to write plus the words in the output FIFO, and the FIFO never refuses a
+    write (a pixel is taken only while the count is below its words). By 1-induction:
+    at every clock, unbounded (a full FIFO is 63 pixels and some 120 clocks deep,
+    beyond a BMC of the stage)."""
+    dut = b.dut
+    b.check(dut.count == dut.pending + dut.level,
+            "lighting: the count is the pixels in the pipeline plus the FIFO's words")
+    b.check(~dut.overflow, "lighting: the output FIFO never refuses a write")
+    b.check(dut.credit == (dut.count < OUTPUT_CREDITS),
+            "lighting: the credit register is the count's compare")
 
 
 def _lighting_rounds(b: Bench, dut) -> Signal:
@@ -718,48 +752,52 @@ def _lighting_rounds(b: Bench, dut) -> Signal:
 
 class _Schedule:
     """The lighting stage's reference schedule (see the module text): no pixel in the
-    first STATE_SETTLE clocks after reset; a stage-1 register that holds each pixel for
-    K enabled clocks, then a delay line of L - 1 stages of "last round" bits, all on the
-    enable ``~o.valid | o.ready``."""
+    first STATE_SETTLE clocks after reset, nor while OUTPUT_CREDITS pixels are taken and
+    not yet out of ``o`` (a count of its own); a stage-1 register that holds each pixel
+    for K clocks, then a delay line of L - 1 stages of "last round" bits, all loading
+    at every clock (the stage never stalls; its results wait in the output FIFO)."""
 
     def __init__(self, b: Bench, dut):
         m, L = b.m, dut.latency
         i, o = dut.i, dut.o
         self.rounds = k = _lighting_rounds(b, dut)
-        self.en = en = ~o.valid | o.ready
         clocks = Signal(range(_LIGHTING_SETTLE + 1), name="ref_clocks")
         self.settled = settled = clocks == _LIGHTING_SETTLE
         with m.If(~settled):
             m.d.sync += clocks.eq(clocks + 1)
+        count = _count(b, _accepted(i), _accepted(o), 8, "ref_count")
+        self.full = count >= OUTPUT_CREDITS
         v1 = Signal(name="ref_v1")
         r1 = Signal(range(dut.params.max_rounds), name="ref_round1")
         repeat = v1 & (r1 != k - 1)
-        with m.If(en):
-            with m.If(repeat):
-                m.d.sync += r1.eq(r1 + 1)
-            with m.Else():
-                m.d.sync += [v1.eq(i.valid & settled), r1.eq(0)]
-        self.ready = en & ~repeat & settled
-        self.out = b.delay_line(v1 & (r1 == k - 1), en, L - 1, name="ref_out")[-1]
+        self.ready = ~repeat & settled & ~self.full
+        with m.If(repeat):
+            m.d.sync += r1.eq(r1 + 1)
+        with m.Else():
+            m.d.sync += [v1.eq(i.valid & self.ready), r1.eq(0)]
+        self.out = b.delay_line(v1 & (r1 == k - 1), Const(1, 1), L - 1, name="ref_out")[-1]
 
 
 def lighting_issue(b: Bench) -> None:
     """``i.ready`` is the reference schedule's at every clock: a pixel is taken, then
-    K - 1 enabled clocks refuse the next (K from the state ports)."""
+    K - 1 clocks refuse the next (K from the state ports)."""
     dut = b.dut
     s = _Schedule(b, dut)
-    b.check(dut.i.ready == s.ready, "lighting: i.ready: one pixel per K enabled clocks")
-    b.cover(dut.i.valid & ~dut.i.ready & s.en & (s.rounds >= 3),
+    b.check(dut.i.ready == s.ready, "lighting: i.ready: one pixel per K clocks")
+    b.cover(dut.i.valid & ~dut.i.ready & s.settled & (s.rounds >= 3),
             "lighting: a pixel refused while the one before has rounds to go")
 
 
 def lighting_schedule(b: Bench) -> None:
-    """``i.ready`` and ``o.valid`` are the reference schedule's at every clock."""
+    """``i.ready`` and the last stage's valid bit (``LightingCredits.exit_valid``: the
+    write into the output FIFO, whose rule is Amaranth's ``SyncFIFOBuffered``) are the
+    reference schedule's at every clock."""
     dut = b.dut
     s = _Schedule(b, dut)
-    b.check(dut.i.ready == s.ready, "lighting: i.ready: one pixel per K enabled clocks")
-    b.check(dut.o.valid == s.out,
-            "lighting: each pixel leaves once, L + K - 1 enabled clocks after it was taken")
+    b.check(dut.i.ready == s.ready, "lighting: i.ready: one pixel per K clocks")
+    b.check(dut.exit_valid == s.out,
+            "lighting: each pixel's last round leaves the pipeline once, L + K - 1 clocks "
+            "after it was taken")
     done = _accepted(dut.o)
     before = Signal(name="delivered_before")
     b.m.d.sync += before.eq(before | done)
@@ -926,21 +964,22 @@ STAGE_CHECKS: tuple[Check, ...] = (
           make=lambda **kw: stage("rasterizer", **kw), long=True,
           note="51 CPU s before the four-stage rasterizer (fdcc11e); not rerun since"),
     # lighting: one pixel per K clocks
-    Check("lighting.stall_rule", "lighting", (stall_rule, copies_agree),
+    Check("lighting.stall_rule", "lighting", (stall_rule, lighting_credits),
           _stage_latency("lighting") + 2 + _LIGHTING_SETTLE,
           induction=2,
-          make=lambda **kw: PipelineCopies(stage("lighting", **kw)), long=True,
-          note="145.7 s at depth 60 (90eb0c2), the copies of the enable with it (the "
-               "whole datapath in the induction; 48 s before the copies)"),
-    Check("lighting.copies_agree", "lighting", (copies_agree,), 2, induction=1,
-          smtbmc_args=CONTROL_ARGS, make=lambda **kw: PipelineCopies(stage("lighting", **kw))),
+          make=lambda **kw: LightingCredits(stage("lighting", **kw)), long=True,
+          note="145.7 s at depth 60 (90eb0c2, with the stall enable's copies); the "
+               "stage without a stall enable (output FIFO, credits) not rerun"),
+    Check("lighting.credits", "lighting", (lighting_credits,), 2, induction=1,
+          smtbmc_args=CONTROL_ARGS, make=lambda **kw: LightingCredits(stage("lighting", **kw))),
     # (the schedule takes its first pixel STATE_SETTLE clocks after reset)
     Check("lighting.issue", "lighting", (lighting_issue,), 12 + _LIGHTING_SETTLE,
           smtbmc_args=CONTROL_ARGS, make=lambda **kw: stage("lighting", **kw)),
     # deep enough for a pixel of up to 8 rounds to leave (L + K - 1 clocks)
     Check("lighting.schedule", "lighting", (lighting_schedule,),
           _stage_latency("lighting") + 8 + _LIGHTING_SETTLE,
-          smtbmc_args=CONTROL_ARGS, make=lambda **kw: stage("lighting", **kw), long=True,
+          smtbmc_args=CONTROL_ARGS, make=lambda **kw: LightingCredits(stage("lighting", **kw)),
+          long=True,
           note="211 s at depth 59 (--unroll --noincr; incrementally, 600 s without an "
                "answer at depth 48); at depth 66 (90eb0c2) no answer in 1,800 s"),
     # the fragment stages of VisaPlusCore: a delay line and a FIFO for the side data

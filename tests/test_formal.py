@@ -40,7 +40,7 @@ from tb.units import UNITS, component
 
 #: Checks without a reachable cover, and the seeded-bug test that shows each can fail.
 SHOWN_TO_FAIL = {"visaplus.valid_held": "test_top_level_valid_held_reports_a_stage_bug",
-                 "lighting.copies_agree": "test_lighting_copies_agree_reports_a_broken_copy"}
+                 "lighting.credits": "test_lighting_credits_reports_a_short_fifo"}
 
 
 @pytest.mark.parametrize("check", [
@@ -295,26 +295,23 @@ def test_top_level_valid_held_reports_a_stage_bug(tmp_path):
     assert any("stall_rule[blend]" in f for f in failed), failed
 
 
-def test_lighting_copies_agree_reports_a_broken_copy(tmp_path, monkeypatch):
-    """lighting.copies_agree (1-induction) with every copy of the enable but the first
-    deaf to the input's valid bit: the copies part at the first valid input, which the
-    induction reaches from any state (the base case, 2 clocks from reset, is within the
-    settling clocks and sees none)."""
+def test_lighting_credits_reports_a_short_fifo(tmp_path, monkeypatch):
+    """lighting.credits (1-induction) with the output FIFO one word short of the
+    credits: from a state where the invariant holds (the count at its limit, the FIFO
+    full, a last round at the last stage) the write is refused, which the induction
+    must report (no BMC here reaches a full FIFO)."""
     import dataclasses
+    import types
 
-    from amaranth.hdl import Cat, Const
+    from amaranth.lib import fifo
 
-    import hdl.lighting
-    from hdl.pipeline import StallPipeline
+    import hdl.pipeline
 
-    class DeafCopies(StallPipeline):
-        def _shifted(self, valid):
-            if valid is self.valid:
-                return super()._shifted(valid)
-            return Cat(Const(0, 1), valid[:-1])
+    def short(*, width, depth):
+        return fifo.SyncFIFOBuffered(width=width, depth=depth - 1)
 
-    monkeypatch.setattr(hdl.lighting, "StallPipeline", DeafCopies)
-    check = next(c for c in all_checks() if c.name == "lighting.copies_agree")
+    monkeypatch.setattr(hdl.pipeline, "fifo", types.SimpleNamespace(SyncFIFOBuffered=short))
+    check = next(c for c in all_checks() if c.name == "lighting.credits")
     with pytest.raises(BmcFailure) as info:
-        dataclasses.replace(check, name="seeded.deaf_copies", cache=False).run(tmp_path)
+        dataclasses.replace(check, name="seeded.short_fifo", cache=False).run(tmp_path)
     assert info.value.result.failed[0] == "induction_failed_at_k=1", info.value.result.failed

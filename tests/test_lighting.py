@@ -32,7 +32,6 @@ from model.lighting import (
     schedule,
     state_records,
 )
-from model.pipeline import StallPipelineModel
 from model.scene import Camera, Light, Material, Scene
 from tb.amaranth_sim import CycleCheckResult, run_cycle_check
 
@@ -289,19 +288,10 @@ def test_model_rejects_out_of_range_input():
 # ---------------------------------------------------------------------------------------
 # Cycle model
 
-def test_cycle_model_one_round_is_the_stall_pipeline():
-    rng = np.random.default_rng(0)
-    a, b = LightingCycleModel(7, 1, settle=0), StallPipelineModel(7)
-    for t in range(2000):
-        valid, ready = bool(rng.random() < 0.7), bool(rng.random() < 0.6)
-        va, ta, ra = a.outputs(ready)
-        assert (va, ta, ra) == b.outputs(ready)
-        assert a.clock(valid, t, ready) == b.clock(valid, t, ready)
-
-
 def test_cycle_model_rounds():
-    """K = 3, never stalled: a pixel is accepted every 3 clocks and leaves latency + 2
-    clocks after its acceptance."""
+    """K = 3, never stalled: a pixel is accepted every 3 clocks and leaves latency + K + 1
+    clocks after its acceptance (its last round latency + 2 after, two clocks through
+    the output FIFO)."""
     m = LightingCycleModel(5, 3, settle=0)
     accepted, out = [], []
     for t in range(30):
@@ -311,7 +301,43 @@ def test_cycle_model_rounds():
         if m.clock(True, t, True):
             accepted.append(t)
     assert accepted[:4] == [0, 3, 6, 9]
-    assert out[:3] == [(7, 0), (10, 3), (13, 6)]
+    assert out[:3] == [(9, 0), (12, 3), (15, 6)]
+
+
+@pytest.mark.parametrize("credits, per_clock", [(9, True), (8, False)])
+def test_cycle_model_credits_sustain_one_per_clock(credits, per_clock):
+    """K = 1, output always ready: a pixel holds its credit latency + 2 clocks, so
+    latency + 3 credits take a pixel at every clock and one fewer cannot."""
+    m = LightingCycleModel(6, 1, settle=0, credits=credits)
+    accepted = [t for t in range(200) if m.clock(True, t, True)]
+    assert (accepted[-100:] == list(range(100, 200))) == per_clock
+
+
+def test_cycle_model_stalled_output_fills_the_fifo():
+    """o never ready: exactly ``credits`` pixels are taken, then i.ready stays low."""
+    m = LightingCycleModel(5, 2, settle=0, credits=4)
+    accepted = [t for t in range(60) if m.clock(True, t, False)]
+    assert accepted == [0, 2, 4, 6]
+    assert m.outputs(False)[2] is False
+    assert m.outputs(False)[:2] == (True, 0)
+    assert len(m.fifo) == 3
+
+
+def test_cycle_model_random_stalls_keep_order():
+    """Random valid and ready, a small FIFO: every token once, in order (the model
+    raises if the FIFO would overflow)."""
+    rng = np.random.default_rng(3)
+    m = LightingCycleModel(7, 2, settle=0, credits=3)
+    taken, out = [], []
+    for t in range(3000):
+        ready = bool(rng.random() < 0.4)
+        v, tok, _ = m.outputs(ready)
+        if v and ready:
+            out.append(tok)
+        if m.clock(bool(rng.random() < 0.8), t, ready):
+            taken.append(t)
+    assert len(out) > 300 and out == taken[:len(out)]
+    assert m.count <= 3
 
 
 def test_cycle_model_settles_after_reset():
@@ -346,6 +372,8 @@ def test_cycle_model_rejects():
         LightingCycleModel(3, 0)
     with pytest.raises(ValueError, match="settle"):
         LightingCycleModel(3, 1, settle=-1)
+    with pytest.raises(ValueError, match="credits"):
+        LightingCycleModel(3, 1, credits=0)
 
 
 # ---------------------------------------------------------------------------------------
@@ -394,12 +422,22 @@ def test_rtl_cycle_exact_edge_state():
 def test_rtl_cycle_exact_random_and_edges():
     """10,000 random fragments plus the edges at one pixel per clock (K = 1: a local
     and a directional light, one per channel): refused only while the schedule settles
-    after reset."""
+    after reset and, a few clocks, while a run of stalls has filled the output FIFO."""
     sc = random_scene(np.random.default_rng(8), n_lights=2, n_spots=0, n_directional=1)
     st = lighting_state(sc, 1.0)
     assert rounds(st, 2) == 1
     res = _check(Lighting(), st, 10_000, 9)
-    assert res.stalled_cycles > 100 and 0 < res.busy_cycles <= STATE_SETTLE
+    assert res.stalled_cycles > 100 and 0 < res.busy_cycles < 100
+
+
+def test_rtl_cycle_exact_output_fifo_full():
+    """K = 1 and an output ready one clock in five: the output FIFO fills, and the stage
+    refuses pixels while OUTPUT_CREDITS are in it (clock-exact against the model)."""
+    sc = random_scene(np.random.default_rng(8), n_lights=2, n_spots=0, n_directional=1)
+    st = lighting_state(sc, 1.0)
+    assert rounds(st, 2) == 1
+    res = _check(Lighting(), st, 400, 11, p_valid=1.0, p_ready=0.2)
+    assert res.busy_cycles > 1000
 
 
 def test_rtl_cycle_exact_reflectance():

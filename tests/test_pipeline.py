@@ -181,3 +181,51 @@ def test_ram_delay_keeps_the_stall_rule(cycles):
     res = run_cycle_check(_RamDelayed(cycles), {"x": x}, {"y": x}, seed=cycles,
                           p_valid=0.7, p_ready=0.6)
     assert res.transfers_out == 300 and res.stalled_cycles > 0
+
+
+class _Credited(wiring.Component):
+    """The ``_Grouped`` datapath on a pipeline that never stalls (``credits``): its
+    results wait in the output FIFO; the unit takes an item only while it has a credit."""
+
+    latency = 6
+
+    def __init__(self, credits):
+        self.credits = credits
+        super().__init__({"i": In(stream.Signature(data.StructLayout({"x": unsigned(8)}))),
+                          "o": Out(stream.Signature(data.StructLayout({"y": unsigned(13)})))})
+
+    def elaborate(self, platform):
+        m = Module()
+        issue = wiring.Signature({"valid": Out(1), "ready": In(1)}).create()
+        self.pipe = pipe = StallPipeline(m, issue, self.o, self.latency, credits=self.credits)
+        take = self.i.valid & pipe.credit
+        m.d.comb += [self.i.ready.eq(pipe.credit), issue.valid.eq(take), pipe.take.eq(take)]
+        x1 = pipe.reg(self.i.payload.x, name="x1")
+        x2 = pipe.reg(x1 + 1, name="x2", shape=unsigned(9))
+        p4 = pipe.mul(x2, 5, name="p4")
+        y5 = pipe.reg(p4 + 2, name="y5", shape=unsigned(13))
+        m.d.comb += pipe.out.y.eq(pipe.reg(y5, name="y6"))
+        return m
+
+
+@pytest.mark.parametrize("credits, p_ready", [(1, 0.7), (3, 0.3), (9, 0.9)])
+def test_credits_never_stall_and_keep_every_item(credits, p_ready):
+    """With credits: every clock against the credit rule (``LightingCycleModel`` with
+    one round and no settling is exactly it), every result once, in order, under
+    random gaps and stalls; the FIFO fills (refusals) where the output is slow."""
+    from model.lighting import LightingCycleModel
+    dut = _Credited(credits)
+    x = np.arange(256, dtype=np.int64)
+    model = LightingCycleModel(_Credited.latency, 1, settle=0, credits=credits)
+    res = run_cycle_check(dut, {"x": x}, {"y": (x + 1) * 5 + 2}, seed=4, p_valid=0.8,
+                          p_ready=p_ready, model=model, clocks_per_vector=12)
+    assert res.transfers_out == 256 and res.stalled_cycles > 0 and res.busy_cycles > 0
+
+
+def test_stall_pipeline_rejects_bad_credits():
+    dut = _Grouped(None)
+    for bad in (0, -2, 1.5):
+        with pytest.raises(ValueError, match="credits must be a positive int"):
+            StallPipeline(Module(), dut.i, dut.o, 3, credits=bad)
+    with pytest.raises(ValueError, match="credits and group_bits exclude each other"):
+        StallPipeline(Module(), dut.i, dut.o, 3, credits=4, group_bits=16)

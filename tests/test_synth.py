@@ -437,6 +437,25 @@ def test_yosys_script(tmp_path, monkeypatch, design, classic):
     assert ("abc -lut 4:7" in script and "-run begin:map_luts" in script
             and "-run map_cells:" in script) == classic
     assert f"-json {top}.json" in script
+    assert "setattr" not in script
+
+
+def test_yosys_script_keeps_marked_copies(tmp_path, monkeypatch):
+    """A design with ``keep`` signals (``StallPipeline.reg(keep=True)``): the flip-flops
+    that drive them get the cell attribute, which Yosys's opt_merge respects, before
+    synth_ecp5 (on the wire alone Yosys merged such copies)."""
+    seen = {}
+
+    def fake_run(cmd, **kwargs):
+        seen["script"] = cmd[cmd.index("-p") + 1]
+        return subprocess.CompletedProcess(cmd, 1, "", "stop here")
+
+    monkeypatch.setattr(synth.subprocess, "run", fake_run)
+    top = module_name("reflect")
+    (tmp_path / f"{top}.v").write_text("module m;\n  (* keep = 1 *)\n  reg x;\nendmodule\n")
+    synth.run_yosys(Run("reflect", "yosys"), "yosys", tmp_path, "")
+    assert (f"read_rtlil {top}_pre.il; proc; setattr -set keep 1 a:keep %ci1:+$dff[Q] "
+            "t:$dff %i; synth_ecp5" in seen["script"])
 
 
 def test_table_estimates_luts_of_an_unplaced_design():
