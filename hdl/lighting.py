@@ -1,7 +1,8 @@
 """Lighting stage: OpenGL per-light lighting ("directphong") or VISA reflectance cubes."""
 
-from amaranth.hdl import Array, Cat, Const, Module, Mux, Signal, Value, signed, unsigned
+from amaranth.hdl import Array, Cat, Const, Module, Mux, Shape, Signal, Value, signed, unsigned
 from amaranth.lib import data, stream, wiring
+from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from hdl.formats import round_shift, saturate
@@ -68,27 +69,71 @@ MATERIAL_LAYOUT = record_layout(MATERIAL_FIELDS)
 LIGHT_LAYOUT = record_layout(LIGHT_FIELDS)
 
 
+#: Clocks from a state port's value to its word in a state table (the scrub's counter,
+#: a multiplexer level a clock, the write), plus one round of the scrub: within them of
+#: a change a table holds the new state. The first read of a table is at stage 16 of a
+#: pixel that came at least STATE_SETTLE clocks after the change.
+STATE_TABLE_CLOCKS = 1 + 3 + 8
+
+
+def state_table(m, values, index, label):
+    """``values[index]`` (a combinational read) from a table of its own in LUT RAM that
+    holds a copy of ``values`` (the state ports, which hold still while pixels are in
+    the stage), for a variable ``index``.
+
+    Why: read by a multiplexer of the state, the index copy's fanout to the
+    multiplexer's LUTs, which sit by the state's registers anywhere on the die, was the
+    stage's limit, read after read (7.4 of 8.5 ns routing at 401b622). A LUT RAM sits by
+    the register that takes its word. The table is written all the time by a scrub of
+    its own: a counter, then a tree of 2:1 multiplexers with a register after each
+    level (the selects the counter's delayed bits), then the write, so that no path
+    on the write side has more than one LUT either. A table is STATE_TABLE_CLOCKS
+    behind the ports. Every value must have the same shape; past the last value (an
+    index no caller forms) the last one again."""
+    n = len(values)
+    bits = max(1, (n - 1).bit_length())
+    shape = Shape.cast(Value.cast(values[0]).shape())
+    level = [Value.cast(values[min(k, n - 1)]) for k in range(1 << bits)]
+    # the counters of all tables are alike: kept, or Yosys shares one
+    addr = Signal(bits, name=f"{label}_scrub", attrs={"keep": 1})
+    m.d.sync += addr.eq(addr + 1)
+    for b in range(bits):
+        nxt = []
+        for j in range(0, len(level), 2):
+            r = Signal(shape, name=f"{label}_scrub{b + 1}_{j // 2}")
+            m.d.sync += r.eq(Mux(addr[b], level[j + 1], level[j]))
+            nxt.append(r)
+        later = Signal(bits, name=f"{label}_scrub_addr{b + 1}", attrs={"keep": 1})
+        m.d.sync += later.eq(addr)
+        level, addr = nxt, later
+    table = Memory(shape=shape, depth=1 << bits, init=[])
+    m.submodules[f"{label}_table"] = table
+    write = table.write_port()
+    read = table.read_port(domain="comb")
+    m.d.comb += [write.addr.eq(addr), write.data.eq(level[0]), write.en.eq(1),
+                 read.addr.eq(index)]
+    return read.data
+
+
 def indexed_read(m, pipe, records, name, index, label, stage, *, elements=None):
     """Field ``name`` of ``records[index]`` in a register of stage ``stage``, where
-    ``index`` is the record index at stage ``stage - 2``: chosen at ``stage - 1`` by
-    this read's own copy of the index (``keep``: Yosys would merge the copies).
-    Behind the one index register that every read shared, the multiplexers'
-    routing was the stage's limit, read after read (k1, the spot direction, the
-    exponent, the light and material colours). (A copy of each field of every record
-    beside its multiplexer, registers loading every clock, as the light positions
-    have, cost 3,336 flip-flops more at C = 1 and timed no better: at 020df3a 115.6,
-    106.8 and 114.0 MHz on seeds 1-3 of ``python -m hdl.synth --unit stage_lighting_c1
-    --speeds 8 --router router2``, without them 109.8, 117.2 and 113.6 at 4f42cf5.)
-    ``elements``: an array field, read element by element (a multiplexer of views has
-    no array layout); returns a list."""
+    ``index`` is the record index at stage ``stage - 2``: this read's own copy of the
+    index (``keep``: Yosys would merge the copies) at ``stage - 1`` addresses the
+    field's own :func:`state_table`. (Read by a multiplexer of the state instead, behind
+    the one index register that every read shared, the multiplexers' routing was the
+    stage's limit, read after read: k1, the spot direction, the exponent, the light and
+    material colours; then with a copy of the index per read, still, at 121.9 and 117.8
+    MHz on seeds 1 and 2 of ``python -m hdl.synth --unit stage_lighting_c1 --speeds 8
+    --router router2`` at 401b622.) ``elements``: an array field, read element by
+    element (one table each); returns a list."""
     parts = [None] if elements is None else list(range(elements))
     index_copy = pipe.reg(index, name=f"{label}_index{stage - 1}", keep=True)
     out = []
     for j in parts:
         values = [getattr(records[k], name) if j is None else getattr(records[k], name)[j]
                   for k in range(len(records))]
-        out.append(pipe.reg(record_mux(values, index_copy),
-                            name=f"{label}{'' if j is None else j}_{stage}"))
+        tag = f"{label}{'' if j is None else j}"
+        out.append(pipe.reg(state_table(m, values, index_copy, tag), name=f"{tag}_{stage}"))
     return out[0] if elements is None else out
 
 
@@ -265,6 +310,9 @@ class Lighting(wiring.Component):
         def carry(value, stage, name, keep=False):
             return _Carry(pipe, value, stage, name, keep)
 
+        # a pixel's first state-table read is at stage 16 (index copy at 15), at least
+        # STATE_SETTLE + 15 clocks after the state was last changed
+        assert STATE_SETTLE + 15 >= STATE_TABLE_CLOCKS
         # ---- schedule: per channel, the active slots and their ranks, from the state
         # alone, through STATE_SETTLE register stages that load at every clock (the
         # state's fan-in kept out of the issue stage's paths): the slots' active bits;
