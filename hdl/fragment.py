@@ -41,7 +41,8 @@ class FragmentStage(wiring.Component):
     fifo_depth : int, optional
         For a unit that does not follow the fixed-latency stall rule (the lighting
         stage takes several clocks for a pixel with many lights): the side fields wait
-        in a first-word-fall-through FIFO of this depth instead of a delay line, pushed
+        in a first-word-fall-through FIFO of this depth (in block RAM, read ahead: the
+        unit's latency must be 2 or more) instead of a delay line, pushed
         when the unit accepts a fragment and popped when its result leaves. The depth
         must be at least the number of fragments the unit can hold; a full FIFO holds
         the input back, so it can only cost throughput, never data.
@@ -59,6 +60,10 @@ class FragmentStage(wiring.Component):
         self.unit = unit
         self.latency = unit.latency
         self.fifo_depth = fifo_depth
+        if fifo_depth and unit.latency < 2:
+            raise ValueError(f"a FIFO-mode stage needs a unit of latency 2 or more (its side "
+                             f"data reaches the FIFO's output 2 clocks after the write), "
+                             f"not {unit.latency}")
         inputs = dict(inputs or {})
         outputs = dict(outputs or {})
         self.input_map = {f: inputs.get(f, f) for f in layout_fields(unit.input_layout)}
@@ -91,8 +96,11 @@ class FragmentStage(wiring.Component):
         frag, out = self.i.payload, self.o.payload
         if self.fifo_depth:
             m.submodules.unit = unit = self.unit
-            m.submodules.side_fifo = side = fifo.SyncFIFO(width=self.side_layout.size,
-                                                          depth=self.fifo_depth)
+            # in block RAM (read ahead into a register: a word is at the output two
+            # clocks after its write, long before the unit's result), not LUT RAM and
+            # its read multiplexers (the lighting stage's: 136 TRELLIS_DPR16X4)
+            m.submodules.side_fifo = side = fifo.SyncFIFOBuffered(
+                width=self.side_layout.size, depth=self.fifo_depth)
             unit_in, unit_out = unit.i.payload, unit.o.payload
             side_in = data.View(self.side_layout, side.w_data)
             side_out = data.View(self.side_layout, side.r_data)
