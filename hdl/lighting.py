@@ -25,9 +25,15 @@ from model.lighting import (
     OUTPUT_CREDITS,
     OUTPUT_FIELDS,
     Q_FORMAT,
+    STATE_SCHEDULE_LEVELS,
+    STATE_SCRUB_LEVELS,
     STATE_SETTLE,
+    STATE_TABLE_CLOCKS,
     LightingParams,
 )
+
+#: The scrub's first multiplexer level (``state_table``): 4:1 (2 for an experiment).
+SCRUB_FIRST_RADIX = 4
 
 #: The accumulators' format, UQ8.20 (``model/lighting.py``: ACC_BITS, ACC_FRAC).
 _ACC = Fixed(ACC_BITS, ACC_FRAC, False)
@@ -69,13 +75,6 @@ MATERIAL_LAYOUT = record_layout(MATERIAL_FIELDS)
 LIGHT_LAYOUT = record_layout(LIGHT_FIELDS)
 
 
-#: Clocks from a state port's value to its word in a state table (the scrub's counter,
-#: a multiplexer level a clock, the write), plus one round of the scrub: within them of
-#: a change a table holds the new state. The first read of a table is at stage 16 of a
-#: pixel that came at least STATE_SETTLE clocks after the change.
-STATE_TABLE_CLOCKS = 1 + 3 + 8
-
-
 def state_table(m, values, index, label):
     """``values[index]`` (a combinational read) from a table of its own in LUT RAM that
     holds a copy of ``values`` (the state ports, which hold still while pixels are in
@@ -85,11 +84,13 @@ def state_table(m, values, index, label):
     multiplexer's LUTs, which sit by the state's registers anywhere on the die, was the
     stage's limit, read after read (7.4 of 8.5 ns routing at 401b622). A LUT RAM sits by
     the register that takes its word. The table is written all the time by a scrub of
-    its own: a counter, then a tree of 2:1 multiplexers with a register after each
-    level (the selects the counter's delayed bits), then the write, so that no path
-    on the write side has more than one LUT either. A table is STATE_TABLE_CLOCKS
-    behind the ports. Every value must have the same shape; past the last value (an
-    index no caller forms) the last one again."""
+    its own: a counter, then a tree of multiplexers with a register after each level
+    (4:1 first, one LUT4 pair and a PFUMX, then 2:1; the selects the counter's delayed
+    bits), then the write: STATE_SCRUB_LEVELS + 1 clocks from a value to its word, and
+    a table follows the ports STATE_TABLE_CLOCKS behind. (With the multiplexer in one
+    level the scrub was the limit: 101.7 and 99.6 MHz on seeds 1 and 2.) Every value must
+    have the same shape; past the last value (an index no caller forms) the last one
+    again."""
     n = len(values)
     bits = max(1, (n - 1).bit_length())
     shape = Shape.cast(Value.cast(values[0]).shape())
@@ -97,15 +98,21 @@ def state_table(m, values, index, label):
     # the counters of all tables are alike: kept, or Yosys shares one
     addr = Signal(bits, name=f"{label}_scrub", attrs={"keep": 1})
     m.d.sync += addr.eq(addr + 1)
-    for b in range(bits):
+    low, depth = 0, 0
+    while len(level) > 1:
+        radix = SCRUB_FIRST_RADIX if low == 0 and len(level) >= SCRUB_FIRST_RADIX else 2
+        sel = addr[low:low + (radix - 1).bit_length()]
         nxt = []
-        for j in range(0, len(level), 2):
-            r = Signal(shape, name=f"{label}_scrub{b + 1}_{j // 2}")
-            m.d.sync += r.eq(Mux(addr[b], level[j + 1], level[j]))
+        for j in range(0, len(level), radix):
+            r = Signal(shape, name=f"{label}_scrub{depth + 1}_{j // radix}")
+            m.d.sync += r.eq(Array(level[j:j + radix])[sel])
             nxt.append(r)
-        later = Signal(bits, name=f"{label}_scrub_addr{b + 1}", attrs={"keep": 1})
+        later = Signal(bits, name=f"{label}_scrub_addr{depth + 1}", attrs={"keep": 1})
         m.d.sync += later.eq(addr)
         level, addr = nxt, later
+        low += (radix - 1).bit_length()
+        depth += 1
+    assert depth <= STATE_SCRUB_LEVELS and (1 << bits) <= max(LIGHTS, MATERIALS), (label, n)
     table = Memory(shape=shape, depth=1 << bits, init=[])
     m.submodules[f"{label}_table"] = table
     write = table.write_port()
@@ -197,10 +204,12 @@ class Lighting(wiring.Component):
     mode : ``In(1)``, 0 directphong, 1 reflectance.
         The per-frame state (``model.lighting.state_records`` gives the port values of a
         state dict). It must not change while fragments are in the stage, and must be
-        in place STATE_SETTLE = 6 clocks before the next fragment arrives: the schedule
-        is derived from it through that many registers (in ``VisaPlusCore`` a fragment
-        reaches this stage at least 150 clocks after its triangle's record). In
-        the first STATE_SETTLE clocks after reset ``i.ready`` is low.
+        in place STATE_SETTLE = 9 clocks before the next fragment arrives: the schedule
+        is derived from it through 6 registers, and the state tables the fields are read
+        from (:func:`state_table`) hold it 10 clocks after a change, where a pixel reads
+        its light's position the clock after it was taken (in ``VisaPlusCore`` a
+        fragment reaches this stage at least 150 clocks after its triangle's record).
+        In the first STATE_SETTLE clocks after reset ``i.ready`` is low.
 
     Schedule. Light record l belongs to channel l mod C. In each clock ("round") every
     channel works on one slot: an enabled light takes one slot, a spot light two
@@ -231,10 +240,10 @@ class Lighting(wiring.Component):
 
         1       issue: pixel register, round counter, slot (light, phase) per channel
         1-14    N^ = N'/|N'|, R^ = R/|R| (normalisers, S1.16)            7 + 7
-        2       the slot's light position (a multiplexer of the state's copy)
+        2       L = Lpos - P and -L (local) or Lpos and -Lpos (directional), the
+                slot's light position read from state tables at 1
         3-16    L^, |L|, |L|^2 per channel (normaliser with length)      8 / channel:
-                L = Lpos - P (local) or Lpos (directional), |L_i| into the squares'
-                registers at 3
+                |L_i| chosen by registered signs into the squares' registers at 3
         17-20   L^.N^, L^.R^ (phase 1) or L^.S (phase 0)                 6 / channel
         17-20   k1|L|, k2|L|^2 (shift, saturate), q = k0 + T1 + T2      2 / channel
         21      diff, q, c (the DirectPhong x before rounding); 22: x, n, spot cone
@@ -262,12 +271,13 @@ class Lighting(wiring.Component):
     DirectPhong tables (19,712) and the reciprocal table (19,456). Pipeline registers
     carry indices to stage 36-38 (the cube colours, 48 bits to stage 44, and each channel's
     diffuse term, 17 clocks, wait in block RAM: ``StallPipeline.ram_delay``); the state
-    is read through multiplexers indexed by the light and material indices: each read of a
-    light or material field by its own copy of the index (:func:`indexed_read`), and the
-    light positions from a copy of the state that loads every clock. Copies of one
-    register that split a fanout are ``keep`` (``StallPipeline.reg``): each field read's
-    index, each axis of L = Lpos - P's slot index, each of the three sums over the
-    rounds' "first". The output FIFO is 63 x 72 bits of memory (a DP16KD pair on ECP5).
+    is read from state tables in LUT RAM (:func:`state_table`) by the light and material
+    indices: each read of a light or material field by its own copy of the index
+    (:func:`indexed_read`), each axis of the light position by its own copy of the slot.
+    Copies of one register that split a fanout are ``keep`` (``StallPipeline.reg``):
+    each field read's index, each axis of L = Lpos - P's slot index, each of the three
+    sums over the rounds' "first". The output FIFO is 63 x 72 bits of memory (a DP16KD
+    pair on ECP5).
     """
 
     latency = LIGHTING_LATENCY
@@ -310,9 +320,9 @@ class Lighting(wiring.Component):
         def carry(value, stage, name, keep=False):
             return _Carry(pipe, value, stage, name, keep)
 
-        # a pixel's first state-table read is at stage 16 (index copy at 15), at least
-        # STATE_SETTLE + 15 clocks after the state was last changed
-        assert STATE_SETTLE + 15 >= STATE_TABLE_CLOCKS
+        # a pixel's first state-table read (its light position) is at stage 1, STATE_SETTLE
+        # + 1 clocks or more after the state last changed
+        assert STATE_SETTLE + 1 >= STATE_TABLE_CLOCKS
         # ---- schedule: per channel, the active slots and their ranks, from the state
         # alone, through STATE_SETTLE register stages that load at every clock (the
         # state's fan-in kept out of the issue stage's paths): the slots' active bits;
@@ -367,8 +377,9 @@ class Lighting(wiring.Component):
         m.d.comb += rounds_m1_next.eq(Mux(counts[0] == 0, 0, counts[0] - 1))
         m.d.sync += rounds_m1.eq(rounds_m1_next)
         levels += 1
-        assert levels == STATE_SETTLE, (levels, STATE_SETTLE)
-        # no pixel before those registers hold the state's schedule
+        assert levels == STATE_SCHEDULE_LEVELS, (levels, STATE_SCHEDULE_LEVELS)
+        # no pixel before those registers hold the state's schedule and the state tables
+        # the state (STATE_SETTLE, model/lighting.py)
         settling = Signal(STATE_SETTLE, name="settling")
         m.d.sync += settling.eq(Cat(Const(1, 1), settling[:-1]))
         settled = settling[-1]
@@ -513,39 +524,33 @@ class Lighting(wiring.Component):
             return indexed_read(m, pipe, chan_lights, name, li.at(stage - 2)[cb:],
                                 f"{pre}_{name}", stage, elements=elements)
 
-        # ---- 2: the slot's light position (and whether the light is directional); 3:
-        # L = Lpos - P (19 bits: the difference of two 18-bit codes) or the directional
-        # light's VECTOR code. The positions from a copy of the state's that loads every
-        # clock (within STATE_SETTLE), which the placer can put by the multiplexer: from
-        # the state's own registers the route was the stage's limit, and then the
-        # multiplexer and the subtraction in one clock
-        near = []
-        for t, light in enumerate(chan_lights):
-            copy = Signal(data.StructLayout({"directional": 1,
-                                             "position": light.position.shape()}),
-                          name=f"{pre}_light{t}_near")
-            m.d.sync += [copy.directional.eq(light.directional),
-                         copy.position.eq(light.position)]
-            near.append(copy)
-        # Each axis's multiplexer reads its own copy of the slot index (with the
-        # slot, kept): one index register drove the selects of all three (some 400
-        # LUT inputs)
+        # ---- 1: the slot's light position (and whether the light is directional) from
+        # state tables, each axis's read by its own copy of the slot index (with the
+        # slot, kept: one index register drove the selects of all three, some 400 LUT
+        # inputs); 2: L = Lpos - P (19 bits: the difference of two 18-bit codes) and
+        # P - Lpos, or the directional light's VECTOR code Lpos and -Lpos, registered;
+        # then |L| and its sign by a choice on registered sign bits, into the
+        # normaliser's squares at 3. (From a multiplexer of a copy of the state, the
+        # difference a clock later and the choice on its carry out in the squares'
+        # clock: that clock was the limit once the field reads came from tables, 121.9
+        # and 124.7 MHz at 8641db3, seeds 2 and 1. Local: |L| < 2**18, so the
+        # normaliser's clamp of the most negative code never acts.)
         mags, negs = [], []
         for j, (a, pos) in enumerate(zip("xyz", (pay1.px, pay1.py, pay1.pz), strict=True)):
             t_axis = Signal.like(t1, name=f"{pre}_t1{a}", attrs={"keep": 1})
             m.d.sync += t_axis.eq(Cat(*t_bits))
-            r1 = record_mux(near, t_axis)
-            lpos2 = reg(r1.position[j], name=f"{pre}_lpos{a}2")
-            dir2 = reg(r1.directional, name=f"{pre}_dir{a}2")
-            pos2 = reg(pos, name=f"{pre}_p{a}2")
-            # |L| and its sign, L = Lpos - P (local: |L| < 2**18, so the normaliser's
-            # clamp of the most negative code never acts) or Lpos (directional), as
-            # three differences side by side and a choice: the normaliser's first
-            # stage in this clock, so that it can take a clock of its own at 10
-            d = Signal(signed(p.norm_l.width), name=f"{pre}_l{a}2")
-            m.d.comb += d.eq(lpos2 - pos2)
-            mags.append(Mux(dir2, Mux(lpos2 < 0, -lpos2, lpos2), Mux(d < 0, pos2 - lpos2, d)))
-            negs.append(Mux(dir2, lpos2 < 0, d < 0))
+            lpos = state_table(m, [light.position[j] for light in chan_lights], t_axis,
+                               f"{pre}_lpos{a}")
+            directional = state_table(m, [light.directional for light in chan_lights],
+                                      t_axis, f"{pre}_dir{a}")
+            width = signed(p.norm_l.width)
+            d2 = reg(lpos - pos, name=f"{pre}_l{a}2", shape=width)
+            e2 = reg(pos - lpos, name=f"{pre}_nl{a}2", shape=width)
+            lpos2 = reg(lpos, name=f"{pre}_lpos{a}2")
+            nlpos2 = reg(-lpos, name=f"{pre}_nlpos{a}2", shape=width)
+            dir2 = reg(directional, name=f"{pre}_dir{a}2")
+            mags.append(Mux(dir2, Mux(lpos2 < 0, nlpos2, lpos2), Mux(d2 < 0, e2, d2)))
+            negs.append(Mux(dir2, lpos2 < 0, d2 < 0))
         # ---- 3-16: L^ (S1.V), |L| and |L|^2 (the normaliser's stage 0 is stage 2)
         ln = normalize_stages(m, pipe, None, p.norm_l, prefix=f"{pre}_nrm_l",
                               magnitudes=(mags, negs))

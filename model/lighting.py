@@ -108,9 +108,10 @@ one for the rest: the paper's "four spot lights or eight local lights" per pass)
 pixel takes K = max(1, max over channels of its slots) clocks ("rounds"); K = 1 in
 reflectance mode. :func:`lighting_state` orders the lights to balance the channels.
 The schedule (which slot runs in which round, and K) is derived from the state ports
-through STATE_SETTLE register stages, so the stage takes no pixel in the first
-STATE_SETTLE clocks after reset, and the state must be in place STATE_SETTLE clocks
-before a pixel arrives.
+through STATE_SCHEDULE_LEVELS = 6 register stages, and the fields the stage reads by a
+record index come from state tables that follow the ports STATE_TABLE_CLOCKS = 10
+clocks behind, so the stage takes no pixel in the first STATE_SETTLE = 9 clocks after
+reset, and the state must be in place STATE_SETTLE clocks before a pixel arrives.
 """
 
 from __future__ import annotations
@@ -154,7 +155,10 @@ __all__ = [
     "OUTPUT_CREDITS",
     "OUTPUT_FIELDS",
     "Q_FORMAT",
+    "STATE_SCHEDULE_LEVELS",
+    "STATE_SCRUB_LEVELS",
     "STATE_SETTLE",
+    "STATE_TABLE_CLOCKS",
     "LightingCycleModel",
     "LightingParams",
     "accuracy",
@@ -816,9 +820,20 @@ def lighting_reference(p: LightingParams, inputs: dict, state: dict) -> dict:
 #: Register stages from the state ports to the schedule (``hdl/lighting.py``: the
 #: enabled and spot bits of every slot, their ranks as a prefix sum of log2(16) levels
 #: over a channel's slots, the largest count as a tree of log2(C) levels, K - 1), so 6
-#: at every C: the clocks after reset in which the stage takes no pixel, and the clocks
-#: the state must be in place before a pixel arrives.
-STATE_SETTLE = 2 + (2 * LIGHTS - 1).bit_length()
+#: at every C.
+STATE_SCHEDULE_LEVELS = 2 + (2 * LIGHTS - 1).bit_length()
+#: Clocks from a change of the state ports to state tables that hold it
+#: (``hdl.lighting.state_table``, the copies of the light and material fields that
+#: the stage reads by an index: a scrub's STATE_SCRUB_LEVELS = 2 registered levels of
+#: multiplexers of the 8 records, 4:1 then 2:1, then one write a clock for each
+#: record): 10.
+STATE_SCRUB_LEVELS = 2
+STATE_TABLE_CLOCKS = STATE_SCRUB_LEVELS + max(LIGHTS, MATERIALS)
+#: The clocks after reset in which the stage takes no pixel, and the clocks the state
+#: must be in place before a pixel arrives: the schedule's registers must hold it, and
+#: the state tables by the time a pixel reads its light position, the clock after it
+#: was taken: 9.
+STATE_SETTLE = max(STATE_SCHEDULE_LEVELS, STATE_TABLE_CLOCKS - 1)
 
 #: Words of the lighting stage's output FIFO, and so the most pixels it holds at once
 #: (``hdl/lighting.py``, "Flow"): more than the 55 clocks a pixel holds its credit at
@@ -840,7 +855,8 @@ class LightingCycleModel:
     of memory, read ahead into an output register, ``o.valid`` its valid bit), and
     ``i.ready`` is also low while ``credits`` pixels are counted in the stage (taken,
     not yet out of ``o``), and in the first ``settle`` clocks after reset (the
-    hardware's STATE_SETTLE, while its schedule registers take in the state). Slots
+    hardware's STATE_SETTLE, while its schedule registers and state tables take in the
+    state). Slots
     hold (token, round) or None.
     """
 

@@ -343,9 +343,9 @@ def test_cycle_model_random_stalls_keep_order():
 def test_cycle_model_settles_after_reset():
     """No pixel in the first STATE_SETTLE clocks, stalled or not; then the schedule."""
     m = LightingCycleModel(5, 2)
-    assert m.settle == STATE_SETTLE == 6
+    assert m.settle == STATE_SETTLE == 9
     accepted = []
-    for t in range(20):
+    for t in range(30):
         ready = t % 4 != 0  # stalls do not hold the settling back
         _, _, in_ready = m.outputs(ready)
         took = m.clock(True, t, ready)
