@@ -120,7 +120,7 @@ class StallPipeline:
             self.en = Signal(name="en")
             self._new_copy(self.en, self.valid)
             m.d.comb += [i.ready.eq(self.en), o.valid.eq(self.valid[-1])]
-            self.out = o.payload
+            self.out = getattr(o, "payload", None)  # (a bare valid/ready end has none)
             return
         self.en = Const(1, 1)
         m.d.sync += self.valid.eq(self._shifted(self.valid))
