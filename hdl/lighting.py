@@ -378,6 +378,8 @@ class Lighting(wiring.Component):
         m.d.sync += rounds_m1.eq(rounds_m1_next)
         levels += 1
         assert levels == STATE_SCHEDULE_LEVELS, (levels, STATE_SCHEDULE_LEVELS)
+        # (each channel's round-0 slot: a register after the ranks)
+        assert 1 + prefix_levels + 1 <= STATE_SCHEDULE_LEVELS
         # no pixel before those registers hold the state's schedule and the state tables
         # the state (STATE_SETTLE, model/lighting.py)
         settling = Signal(STATE_SETTLE, name="settling")
@@ -400,6 +402,9 @@ class Lighting(wiring.Component):
         round_next = Signal(range(p.max_rounds), name="round_next")
         m.d.comb += round_next.eq(Mux(repeat, round1 + 1, 0))
         m.d.sync += [round1.eq(round_next), last1.eq(round_next == rounds_m1_next)]
+        # round1 + 1, for the channels' slot of a further round
+        round1_plus1 = Signal(range(p.max_rounds + 1), name="round1_plus1")
+        m.d.sync += round1_plus1.eq(round_next + 1)
         with m.If(~repeat):
             m.d.sync += pay1.eq(self.i.payload)
         first = carry(round1 == 0, 1, "first")
@@ -419,7 +424,7 @@ class Lighting(wiring.Component):
 
         sums = {key: [[] for _ in range(3)] for key in "ADS"}  # stage 44 terms
         for c in range(C):
-            self._channel(m, pipe, c, slots[c], round_next, pay1, mat, nh16, rh16, sums,
+            self._channel(m, pipe, c, slots[c], repeat, round1_plus1, pay1, mat, nh16, rh16, sums,
                           carry)
 
         # ---- 45: sum over the channels (< C 2**25 <= 2**28); beside it the reflectance
@@ -487,27 +492,38 @@ class Lighting(wiring.Component):
                 m.d.comb += pipe.out[name].eq(out)
         return m
 
-    def _channel(self, m, pipe, c, chan, round_next, pay1, mat, nh16, rh16, sums, carry):
+    def _channel(self, m, pipe, c, chan, repeat, round1_plus1, pay1, mat, nh16, rh16, sums,
+                 carry):
         """Channel ``c``: its slot at stage 1, then everything up to the stage-44 terms."""
         p = self.params
         C, V = p.light_channels, p.vec_frac
         reg = pipe.reg
         pre = f"ch{c}"
         lights, mats = self.lights, self.materials
-        # ---- 1: this round's slot: the active position whose rank is the round,
-        # registered with the round (from the round the stage holds next), so that
-        # stage 1's record multiplexer starts from registers
-        hit_any = Signal(name=f"{pre}_slot1")
+        # ---- 1: this round's slot (t, the spot phase, whether any), registered with the
+        # round: the active position whose rank is the round. Both candidates come from
+        # registers and ``repeat`` only chooses: a further round's slot by the ranks'
+        # compares with round1 + 1 (a register), a new pixel's (round 0) a register of
+        # the schedule. (With the compares after repeat's choice of the next round, 6
+        # LUTs from valid[0], 8.92 ns, it was seed 1's limit at e77d480.)
         t1 = Signal(range(p.lights_per_channel), name=f"{pre}_t1", attrs={"keep": 1})
+        tw = len(t1)
+        slot_shape = data.StructLayout({"t": unsigned(tw), "spot_phase": 1, "hit": 1})
+
+        def slot_of(round_value):
+            hits = [(act & (rank == round_value), t, sph) for act, rank, t, sph in chan]
+            return Cat(Cat(*(Cat(*(h & ((t >> b) & 1) for h, t, _ in hits)).any()
+                             for b in range(tw))),
+                       Cat(*(h for h, _, sph in hits if sph)).any(),
+                       Cat(*(h for h, _, _ in hits)).any())
+
+        first_slot = Signal(slot_shape, name=f"{pre}_round0_slot")
+        m.d.sync += first_slot.eq(slot_of(0))
+        slot = Signal(slot_shape, name=f"{pre}_slot_next")
+        m.d.comb += slot.eq(Mux(repeat, slot_of(round1_plus1), first_slot))
+        hit_any = Signal(name=f"{pre}_slot1")
         sp1 = Signal(name=f"{pre}_sp1")  # the spot phase (phase 0) of a spot light
-        hits = []
-        for act, rank, t, spot_phase in chan:
-            hits.append((act & (rank == round_next), t, spot_phase))
-        t_bits = [Cat(*(h & ((t >> b) & 1) for h, t, _ in hits)).any()
-                  for b in range(len(t1))]
-        m.d.sync += [hit_any.eq(Cat(*(h for h, _, _ in hits)).any()),
-                     t1.eq(Cat(*t_bits)),
-                     sp1.eq(Cat(*(h for h, _, sph in hits if sph)).any())]
+        m.d.sync += [hit_any.eq(slot.hit), t1.eq(slot.t), sp1.eq(slot.spot_phase)]
         # record index l = c + C t: its low bits are the constant c
         cb = (C - 1).bit_length()
         li1 = Cat(Const(c, cb), t1) if cb else t1
@@ -538,7 +554,7 @@ class Lighting(wiring.Component):
         mags, negs = [], []
         for j, (a, pos) in enumerate(zip("xyz", (pay1.px, pay1.py, pay1.pz), strict=True)):
             t_axis = Signal.like(t1, name=f"{pre}_t1{a}", attrs={"keep": 1})
-            m.d.sync += t_axis.eq(Cat(*t_bits))
+            m.d.sync += t_axis.eq(slot.t)
             lpos = state_table(m, [light.position[j] for light in chan_lights], t_axis,
                                f"{pre}_lpos{a}")
             directional = state_table(m, [light.directional for light in chan_lights],
