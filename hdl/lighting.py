@@ -131,21 +131,17 @@ def indexed_read(m, pipe, records, name, index, label, stage, *, elements=None):
     stage's limit, read after read: k1, the spot direction, the exponent, the light and
     material colours; then with a copy of the index per read, still, at 121.9 and 117.8
     MHz on seeds 1 and 2 of ``python -m hdl.synth --unit stage_lighting_c1 --speeds 8
-    --router router2`` at 401b622.) ``elements``: an array field, its elements side by
-    side in one table; returns a list of them."""
+    --router router2`` at 401b622.) ``elements``: an array field, read element by
+    element (one table each); returns a list."""
+    parts = [None] if elements is None else list(range(elements))
     index_copy = pipe.reg(index, name=f"{label}_index{stage - 1}", keep=True)
-    if elements is None:
-        values = [getattr(records[k], name) for k in range(len(records))]
-        return pipe.reg(state_table(m, values, index_copy, label), name=f"{label}_{stage}")
-    # an array field's elements side by side in one table (one scrub counter, not one
-    # per element: the LUT budget)
-    element = Shape.cast(Value.cast(getattr(records[0], name)[0]).shape())
-    values = [Cat(*(getattr(records[k], name)[j] for j in range(elements)))
-              for k in range(len(records))]
-    word = pipe.reg(state_table(m, values, index_copy, label), name=f"{label}_{stage}")
-    w = element.width
-    return [word[j * w:(j + 1) * w].as_signed() if element.signed else word[j * w:(j + 1) * w]
-            for j in range(elements)]
+    out = []
+    for j in parts:
+        values = [getattr(records[k], name) if j is None else getattr(records[k], name)[j]
+                  for k in range(len(records))]
+        tag = f"{label}{'' if j is None else j}"
+        out.append(pipe.reg(state_table(m, values, index_copy, tag), name=f"{tag}_{stage}"))
+    return out[0] if elements is None else out
 
 
 class _End:
@@ -555,25 +551,20 @@ class Lighting(wiring.Component):
         # clock: that clock was the limit once the field reads came from tables, 121.9
         # and 124.7 MHz at 8641db3, seeds 2 and 1. Local: |L| < 2**18, so the
         # normaliser's clamp of the most negative code never acts.)
-        # "directional" from one table, in a kept register per axis, and carried from
-        # there to its use at 31 (a table of its own per read cost the LUT budget)
-        mags, negs, directional = [], [], None
+        mags, negs = [], []
         for j, (a, pos) in enumerate(zip("xyz", (pay1.px, pay1.py, pay1.pz), strict=True)):
             t_axis = Signal.like(t1, name=f"{pre}_t1{a}", attrs={"keep": 1})
             m.d.sync += t_axis.eq(slot.t)
             lpos = state_table(m, [light.position[j] for light in chan_lights], t_axis,
                                f"{pre}_lpos{a}")
-            if directional is None:
-                directional = state_table(m, [light.directional for light in chan_lights],
-                                          t_axis, f"{pre}_dir")
+            directional = state_table(m, [light.directional for light in chan_lights],
+                                      t_axis, f"{pre}_dir{a}")
             width = signed(p.norm_l.width)
             d2 = reg(lpos - pos, name=f"{pre}_l{a}2", shape=width)
             e2 = reg(pos - lpos, name=f"{pre}_nl{a}2", shape=width)
             lpos2 = reg(lpos, name=f"{pre}_lpos{a}2")
             nlpos2 = reg(-lpos, name=f"{pre}_nlpos{a}2", shape=width)
-            dir2 = reg(directional, name=f"{pre}_dir{a}2", keep=True)
-            if j == 0:
-                directional_at = carry(dir2, 2, f"{pre}_dir")
+            dir2 = reg(directional, name=f"{pre}_dir{a}2")
             mags.append(Mux(dir2, Mux(lpos2 < 0, nlpos2, lpos2), Mux(d2 < 0, e2, d2)))
             negs.append(Mux(dir2, lpos2 < 0, d2 < 0))
         # ---- 3-16: L^ (S1.V), |L| and |L|^2 (the normaliser's stage 0 is stage 2)
@@ -680,7 +671,7 @@ class Lighting(wiring.Component):
                    shape=signed(8))
         mant31 = reg(mant30, name=f"{pre}_mant31")
         zero31 = reg(zero30, name=f"{pre}_zero31")
-        dir31 = directional_at.at(31)
+        dir31 = field(31, "directional")
         half32 = reg((mant31 << 1) >> ne31.as_unsigned()[:5], name=f"{pre}_att_half32",
                      shape=unsigned(len(mant31) + 1))  # mant >> -e with one more bit
         fixed32 = reg(Mux(dir31, 1 << ATT.frac, ATT.max_code), name=f"{pre}_att_fixed32",
