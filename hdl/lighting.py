@@ -32,9 +32,6 @@ from model.lighting import (
     LightingParams,
 )
 
-#: The scrub's first multiplexer level (``state_table``): 4:1 (2 for an experiment).
-SCRUB_FIRST_RADIX = 4
-
 #: The accumulators' format, UQ8.20 (``model/lighting.py``: ACC_BITS, ACC_FRAC).
 _ACC = Fixed(ACC_BITS, ACC_FRAC, False)
 
@@ -85,12 +82,12 @@ def state_table(m, values, index, label):
     stage's limit, read after read (7.4 of 8.5 ns routing at 401b622). A LUT RAM sits by
     the register that takes its word. The table is written all the time by a scrub of
     its own: a counter, then a tree of multiplexers with a register after each level
-    (4:1 first, one LUT4 pair and a PFUMX, then 2:1; the selects the counter's delayed
-    bits), then the write: STATE_SCRUB_LEVELS + 1 clocks from a value to its word, and
-    a table follows the ports STATE_TABLE_CLOCKS behind. (With the multiplexer in one
-    level the scrub was the limit: 101.7 and 99.6 MHz on seeds 1 and 2.) Every value must
-    have the same shape; past the last value (an index no caller forms) the last one
-    again."""
+    (4:1 first, then 2:1: STATE_SCRUB_LEVELS = 2 for 8 records; the selects the
+    counter's delayed bits), then the write: STATE_SCRUB_LEVELS + 1 clocks from a value
+    to its word, and a table follows the ports STATE_TABLE_CLOCKS behind. (With the
+    multiplexer in one level the scrub was the limit: 101.7 and 99.6 MHz on seeds 1 and
+    2.) Every value must have the same shape; past the last value (an index no caller
+    forms) the last one again."""
     n = len(values)
     bits = max(1, (n - 1).bit_length())
     shape = Shape.cast(Value.cast(values[0]).shape())
@@ -100,7 +97,7 @@ def state_table(m, values, index, label):
     m.d.sync += addr.eq(addr + 1)
     low, depth = 0, 0
     while len(level) > 1:
-        radix = SCRUB_FIRST_RADIX if low == 0 and len(level) >= SCRUB_FIRST_RADIX else 2
+        radix = 4 if low == 0 and len(level) >= 4 else 2
         sel = addr[low:low + (radix - 1).bit_length()]
         nxt = []
         for j in range(0, len(level), radix):

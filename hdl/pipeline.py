@@ -164,7 +164,7 @@ class StallPipeline:
     def enable(self, bits: int) -> Signal:
         """The enable for ``bits`` more register bits: the current group's copy, or a
         new copy once the group holds ``group_bits`` (a register is never split)."""
-        if self.group_bits is None or self.credits is not None:
+        if self.group_bits is None:  # (always so with credits)
             return self.en
         if self._group_fill and self._group_fill + bits > self.group_bits:
             k = len(self._copies)
