@@ -114,12 +114,17 @@ class _Grouped(wiring.Component):
         m = Module()
         self.pipe = pipe = StallPipeline(m, self.i, self.o, self.latency,
                                          group_bits=self.group_bits)
-        x1 = pipe.reg(self.i.payload.x, name="x1")
-        x2 = pipe.reg(x1 + 1, name="x2", shape=unsigned(9))
-        p4 = pipe.mul(x2, 5, name="p4")
-        y5 = pipe.reg(p4 + 2, name="y5", shape=unsigned(13))
-        m.d.comb += self.o.payload.y.eq(pipe.reg(y5, name="y6"))
+        m.d.comb += self.o.payload.y.eq(_small_datapath(pipe, self.i.payload.x))
         return m
+
+
+def _small_datapath(pipe, x):
+    """``(x + 1) * 5 + 2`` in 6 stages on ``pipe``: registers, a product, registers."""
+    x1 = pipe.reg(x, name="x1")
+    x2 = pipe.reg(x1 + 1, name="x2", shape=unsigned(9))
+    p4 = pipe.mul(x2, 5, name="p4")
+    y5 = pipe.reg(p4 + 2, name="y5", shape=unsigned(13))
+    return pipe.reg(y5, name="y6")
 
 
 @pytest.mark.parametrize("group_bits", [None, 1, 20, 40])
@@ -199,12 +204,8 @@ class _Credited(wiring.Component):
         issue = wiring.Signature({"valid": Out(1), "ready": In(1)}).create()
         self.pipe = pipe = StallPipeline(m, issue, self.o, self.latency, credits=self.credits)
         take = self.i.valid & pipe.credit
-        m.d.comb += [self.i.ready.eq(pipe.credit), issue.valid.eq(take), pipe.take.eq(take)]
-        x1 = pipe.reg(self.i.payload.x, name="x1")
-        x2 = pipe.reg(x1 + 1, name="x2", shape=unsigned(9))
-        p4 = pipe.mul(x2, 5, name="p4")
-        y5 = pipe.reg(p4 + 2, name="y5", shape=unsigned(13))
-        m.d.comb += pipe.out.y.eq(pipe.reg(y5, name="y6"))
+        m.d.comb += [self.i.ready.eq(pipe.credit), issue.valid.eq(take), pipe.take.eq(take),
+                     pipe.out.y.eq(_small_datapath(pipe, self.i.payload.x))]
         return m
 
 
