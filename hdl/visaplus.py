@@ -53,14 +53,17 @@ LIGHTING_FIFO_DEPTH = OUTPUT_CREDITS + 1
 SHADING_UNITS = ("bump", "reflect", "texture", "environment", "diffuse", "specular",
                  "lighting", "blend", "framebuffer")
 
-#: The stages with a skid buffer before them: every stage after the perspective unit.
-#: Without them the lighting stage's ``i.ready`` (one pixel in K clocks) reached the
-#: enable of every stage before it in one combinational chain across the die (nextpnr's
-#: estimate for the placed pipeline: 22.7 MHz; with skids up to the lighting stage,
-#: 57.8). The pipeline's output may stall too (``VisaPlusSim``'s is always ready, a
+#: The stages with a skid buffer before them: every stage after the perspective unit
+#: but the lighting stage. Without them the lighting stage's ``i.ready`` (one pixel in K
+#: clocks) reached the enable of every stage before it in one combinational chain across
+#: the die (nextpnr's estimate for the placed pipeline: 22.7 MHz; with skids up to the
+#: lighting stage, 57.8). The lighting stage's ``i.ready`` is now its credit register
+#: (and its side FIFO's ``w_rdy``, a compare of that FIFO's level register), which
+#: nothing after it reaches, so it needs no skid: the one before it cost 353 LUT4 and
+#: 696 FF. The pipeline's output may stall too (``VisaPlusSim``'s is always ready, a
 #: memory port need not be), so blend and the frame buffer have theirs.
 SKID_BEFORE = ("bump", "reflect", "texture", "environment", "diffuse", "specular",
-               "lighting", "blend", "framebuffer")
+               "blend", "framebuffer")
 
 
 def build_unit(name: str, params: PipelineParams):
