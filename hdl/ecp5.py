@@ -541,10 +541,12 @@ endmodule
 #: clock with CE the addressed word goes to the port's output latch; with REGMODE
 #: "OUTREG" the output register takes the latch at a rising clock with OCE; RST
 #: (RESETMODE "SYNC") clears the output register (with "NOREG": the latch), over the
-#: clock enables. Port A writes (CE and WE high, both byte enables AD[1:0] set,
-#: WRITEMODE "NORMAL": its own output latch keeps its word); anything else written,
-#: or a read on port B of the word port A writes at that clock (undefined on the
-#: device), stops the simulation.
+#: clock enables; with RESETMODE "ASYNC" (Yosys's choice for a memory without a reset,
+#: RST tied low) a high RST stops the simulation. Port A writes (CE and WE high, both
+#: byte enables AD[1:0] set; WRITEMODE "NORMAL": its own output latch keeps its word,
+#: "READBEFOREWRITE": it takes the old word); anything else written, or a read on port B
+#: of the word port A writes at that clock (undefined on the device), stops the
+#: simulation.
 DP16KD_SIM = _verilog("""
 // DP16KD simulation model, read-only 18-bit ports (see hdl/ecp5.py DP16KD_SIM).
 module DP16KD(
@@ -576,7 +578,8 @@ module DP16KD(
   reg [17:0] mem [0:1023];
   integer i;
   initial begin
-    if (DATA_WIDTH_A != 18 || DATA_WIDTH_B != 18 || RESETMODE != "SYNC" ||
+    if (DATA_WIDTH_A != 18 || DATA_WIDTH_B != 18 ||
+        (RESETMODE != "SYNC" && RESETMODE != "ASYNC") ||
         CLKAMUX != "CLKA" || CLKBMUX != "CLKB" ||
         CSDECODE_A != "0b000" || CSDECODE_B != "0b000") begin
       $display("DP16KD model: configuration not modelled");
@@ -592,7 +595,8 @@ module DP16KD(
   wire [17:0] dia = {@DIA17:0@};
   always @(posedge CLKA) begin
     if (CEA && WEA) begin
-      if ({ADA1, ADA0} != 2'b11 || WRITEMODE_A != "NORMAL") begin
+      if ({ADA1, ADA0} != 2'b11 ||
+          (WRITEMODE_A != "NORMAL" && WRITEMODE_A != "READBEFOREWRITE")) begin
         $display("DP16KD model: a write with byte enables or WRITEMODE_A %s is not modelled",
                  WRITEMODE_A);
         $finish(1);
@@ -602,10 +606,17 @@ module DP16KD(
         $finish(1);
       end
       mem[wa] <= dia;  // NORMAL: port A's output keeps the word it had
+      if (WRITEMODE_A == "READBEFOREWRITE") la <= mem[wa];
     end else if (RSTA && REGMODE_A == "NOREG") la <= 18'd0;
     else if (CEA) la <= mem[wa];
     if (RSTA) qa <= 18'd0;
     else if (OCEA) qa <= la;
+  end
+  always @(posedge CLKA or posedge CLKB) begin
+    if (RESETMODE == "ASYNC" && (RSTA || RSTB)) begin
+      $display("DP16KD model: an asynchronous reset is not modelled");
+      $finish(1);
+    end
   end
   always @(posedge CLKB) begin
     if (CEB && WEB) begin

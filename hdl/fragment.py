@@ -10,9 +10,10 @@ is the chain of the unit models.
 """
 
 from amaranth.hdl import Module
-from amaranth.lib import data, fifo, stream, wiring
+from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
+from hdl.block_fifo import BlockFIFO
 from hdl.sideband import Sideband
 
 __all__ = ["FragmentStage", "layout_fields"]
@@ -99,7 +100,7 @@ class FragmentStage(wiring.Component):
             # in block RAM (read ahead into a register: a word is at the output two
             # clocks after its write, long before the unit's result), not LUT RAM and
             # its read multiplexers (the lighting stage's: 136 TRELLIS_DPR16X4)
-            m.submodules.side_fifo = side = fifo.SyncFIFOBuffered(
+            m.submodules.side_fifo = side = BlockFIFO(
                 width=self.side_layout.size, depth=self.fifo_depth)
             unit_in, unit_out = unit.i.payload, unit.o.payload
             side_in = data.View(self.side_layout, side.w_data)

@@ -36,9 +36,9 @@ Tables: ``pipe.rom`` reads a ROM through a register (on ECP5 the DP16KD's own).
 """
 
 from amaranth.hdl import Cat, Const, Mux, Shape, Signal, Value, ValueCastable
-from amaranth.lib import fifo
 from amaranth.utils import ceil_log2
 
+from hdl.block_fifo import BlockFIFO
 from hdl.ecp5 import registered_delay, registered_mul, registered_rom
 from model.formats import FABRIC_MUL_BITS
 
@@ -72,7 +72,8 @@ class StallPipeline:
     credits : int, optional
         A pipeline that never stalls (see the module text): ``en`` is the constant 1,
         the last stage writes into a first-word-fall-through FIFO
-        (``amaranth.lib.fifo.SyncFIFOBuffered`` of depth ``credits + 1``: an item
+        (``hdl.block_fifo.BlockFIFO``, Amaranth's ``SyncFIFOBuffered`` clock for clock, of
+        depth ``credits + 1``: an item
         written is at ``o`` two clocks later), and ``credit`` is high while fewer
         than ``credits`` items are counted in the unit. The unit drives the valid
         chain's input ``i.valid`` itself (high only for an item it may issue) and
@@ -126,7 +127,7 @@ class StallPipeline:
         m.d.sync += self.valid.eq(self._shifted(self.valid))
         self._copies.append((self.en, self.valid))
         self.out = Signal(o.payload.shape(), name="out")
-        m.submodules.out_fifo = self.out_fifo = out_fifo = fifo.SyncFIFOBuffered(
+        m.submodules.out_fifo = self.out_fifo = out_fifo = BlockFIFO(
             width=len(Value.cast(self.out)), depth=credits + 1)
         self.credit = Signal(init=1, name="credit")
         self.take = Signal(name="take")

@@ -9,9 +9,13 @@ way, so the two frames are equal bit for bit):
 
 Each stage after the perspective unit is a ``FragmentStage``: it takes its fields from
 the fragment by name and the rest travel around it (a delay line on the unit's own
-enable, or for the variable-rate lighting stage a FIFO). A skid buffer
-(``hdl/skid.py``) stands before each of them, so that no ready path runs through more
-than one stage's enable. The maps, the depth buffer
+enable, or for the variable-rate lighting stage a FIFO). The stages from the bump engine
+to the specular sampler (``CREDIT_SPAN``) never stall: a ``CreditSpan``
+(``hdl/credit_span.py``) takes a fragment into the bump engine only while it has a
+credit and collects the specular sampler's output in a FIFO that the lighting stage
+reads, whose ``i.ready`` is a register of its own. Blend and the frame buffer stall
+with the pipeline's output, each behind a skid buffer (``hdl/skid.py``), so that no
+ready path runs through more than one stage's enable. The maps, the depth buffer
 and the frame buffer are outside the core, behind memory ports (the paper's separate
 memory chips); ``VisaPlusSim`` adds them as memories, a loader and a scan-out, for
 simulation.
@@ -23,6 +27,7 @@ from amaranth.lib.wiring import In, Out
 
 from hdl.blend import Blend
 from hdl.bump import BumpEngine
+from hdl.credit_span import CreditSpan, credits_for
 from hdl.cube_sampler import CubeSampler
 from hdl.depth_framebuffer import DepthFramebuffer
 from hdl.fragment import FragmentStage, layout_fields
@@ -36,8 +41,8 @@ from model.formats import DEPTH
 from model.lighting import OUTPUT_CREDITS
 from model.render import PipelineParams
 
-__all__ = ["MAP_BANKS", "SHADING_UNITS", "SKID_BEFORE", "VisaPlusCore", "VisaPlusSim",
-           "build_unit"]
+__all__ = ["CREDIT_SPAN", "MAP_BANKS", "SHADING_UNITS", "SKID_BEFORE", "VisaPlusCore",
+           "VisaPlusSim", "build_unit"]
 
 #: The banked map memories, in the order of ``VisaPlusSim``'s memory numbers
 #: (memory 4 k + b is bank b of map k; then the depth buffer and the frame buffer).
@@ -53,17 +58,20 @@ LIGHTING_FIFO_DEPTH = OUTPUT_CREDITS + 1
 SHADING_UNITS = ("bump", "reflect", "texture", "environment", "diffuse", "specular",
                  "lighting", "blend", "framebuffer")
 
-#: The stages with a skid buffer before them: every stage after the perspective unit
-#: but the lighting stage. Without them the lighting stage's ``i.ready`` (one pixel in K
-#: clocks) reached the enable of every stage before it in one combinational chain across
-#: the die (nextpnr's estimate for the placed pipeline: 22.7 MHz; with skids up to the
-#: lighting stage, 57.8). The lighting stage's ``i.ready`` is now its credit register
-#: (and its side FIFO's ``w_rdy``, a compare of that FIFO's level register), which
-#: nothing after it reaches, so it needs no skid: the one before it cost 353 LUT4 and
-#: 696 FF. The pipeline's output may stall too (``VisaPlusSim``'s is always ready, a
-#: memory port need not be), so blend and the frame buffer have theirs.
-SKID_BEFORE = ("bump", "reflect", "texture", "environment", "diffuse", "specular",
-               "blend", "framebuffer")
+#: The stages that never stall, in a ``CreditSpan`` between the perspective unit and
+#: the lighting stage (which takes one pixel in K clocks). As stall-enabled stages they
+#: had a skid buffer each (without them the lighting stage's ``i.ready`` reached the
+#: enable of every stage before it in one combinational chain across the die: nextpnr's
+#: estimate for the placed pipeline, 22.7 MHz; with the skids, 57.8), 1,900 LUT4 and
+#: 3,740 FF at b86eab7.
+CREDIT_SPAN = ("bump", "reflect", "texture", "environment", "diffuse", "specular")
+
+#: The stages with a skid buffer before them: those after the lighting stage, which
+#: stall with the pipeline's output (``VisaPlusSim``'s is always ready, a memory port
+#: need not be). The lighting stage's ``i.ready`` is its credit register (and its side
+#: FIFO's ``w_rdy``, a compare of that FIFO's level register), which nothing after it
+#: reaches, so it needs none.
+SKID_BEFORE = ("blend", "framebuffer")
 
 
 def build_unit(name: str, params: PipelineParams):
@@ -135,7 +143,10 @@ class VisaPlusCore(wiring.Component):
         }
         self.stages = {}
         self.skids = {}
+        span_shapes = []
         for name, unit in self.units.items():
+            if name == CREDIT_SPAN[0] or name == "lighting":
+                span_shapes.append(data.StructLayout(frag))
             if name in SKID_BEFORE:
                 self.skids[name] = SkidBuffer(data.StructLayout(frag))
             drop = drops[name]
@@ -145,6 +156,9 @@ class VisaPlusCore(wiring.Component):
                                   fifo_depth=LIGHTING_FIFO_DEPTH if name == "lighting" else None)
             self.stages[name] = stage
             frag = stage.out_fields
+        #: the credits keep the span at one fragment per clock (``credits_for``)
+        self.span_latency = sum(self.stages[name].latency for name in CREDIT_SPAN)
+        self.span = CreditSpan(*span_shapes, credits=credits_for(self.span_latency))
         light = self.units["lighting"]
         members = {
             "i": In(stream.Signature(self.rasterizer.input_layout)),
@@ -174,20 +188,29 @@ class VisaPlusCore(wiring.Component):
             m.submodules[name] = stage
         for name, skid in self.skids.items():
             m.submodules[f"skid_{name}"] = skid
+        m.submodules.span = span = self.span
         wiring.connect(m, wiring.flipped(self.i), rast.i)
         wiring.connect(m, rast.o, persp.i)
 
-        def feed(prev, nxt):  # a stream into the next, field by field
-            m.d.comb += [nxt.valid.eq(prev.valid), prev.ready.eq(nxt.ready)]
+        def feed(prev, nxt, ready=None):  # a stream into the next, field by field
+            m.d.comb += [nxt.valid.eq(prev.valid),
+                         prev.ready.eq(nxt.ready if ready is None else ready)]
             for k in layout_fields(nxt.payload.shape()):
                 m.d.comb += getattr(nxt.payload, k).eq(getattr(prev.payload, k))
 
         prev = persp.o
         for name, stage in self.stages.items():
+            if name == CREDIT_SPAN[0]:
+                feed(prev, span.entry)
+                prev = span.first
+            if name == "lighting":
+                feed(prev, span.last)
+                prev = span.exit
             if name in self.skids:
                 feed(prev, self.skids[name].i)
                 prev = self.skids[name].o
-            feed(prev, stage.i)
+            # inside the span every ready is 1: said outright, not left to Yosys to find
+            feed(prev, stage.i, ready=1 if name in CREDIT_SPAN[1:] else None)
             prev = stage.o
         wiring.connect(m, prev, wiring.flipped(self.o))
 

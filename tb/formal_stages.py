@@ -268,7 +268,7 @@ def _fragment_stage(name: str, **params):
     # UnusedElaboratable warning), the way an elaborated object is marked
     for obj in (core, core.rasterizer, core.perspective, *core.units.values(),
                 *core.stages.values(), *(s.sideband for s in core.stages.values()),
-                *core.skids.values()):
+                *core.skids.values(), core.span, core.span.fifo):
         if obj is not None:
             obj._MustUse__used = True
     st = core.stages[name]
@@ -806,6 +806,65 @@ def lighting_schedule(b: Bench) -> None:
             "lighting: a pixel of three or more rounds after another")
 
 
+# ------------------------------------------------------------ the credit span
+
+class CreditSpanHarness(wiring.Component):
+    """A ``CreditSpan`` (``hdl/credit_span.py``) around a free-running delay line of
+    ``latency`` clocks, a stand-in for stages that never stall: ``i`` is the span's
+    entry, ``o`` its exit; ``in_line``, the valid bits in the delay line; ``fifo_depth``
+    replaces the FIFO (a seeded bug: too short for the credits). Also used by
+    ``tests/test_credit_span.py``."""
+
+    def __init__(self, latency: int = 4, credits: int = 7, width: int = 16,
+                 fifo_depth: int | None = None):
+        from amaranth.lib import stream
+
+        from hdl.block_fifo import BlockFIFO
+        from hdl.credit_span import CreditSpan
+        self.span = CreditSpan(unsigned(width), unsigned(width), credits)
+        if fifo_depth is not None:
+            self.span.fifo._MustUse__used = True  # replaced, never elaborated
+            self.span.fifo = BlockFIFO(width=width, depth=fifo_depth)
+        self.span_latency, self.credits = latency, credits
+        super().__init__({"i": wiring.In(stream.Signature(unsigned(width))),
+                          "o": wiring.Out(stream.Signature(unsigned(width))),
+                          "in_line": wiring.Out(range(latency + 1))})
+
+    def elaborate(self, platform):
+        m = Module()
+        m.submodules.span = span = self.span
+        wiring.connect(m, wiring.flipped(self.i), span.entry)
+        wiring.connect(m, span.exit, wiring.flipped(self.o))
+        valid, payload = span.first.valid, span.first.payload
+        bits = []
+        for k in range(self.span_latency):
+            v, d = Signal(name=f"line_valid{k}"), Signal.like(payload, name=f"line{k}")
+            m.d.sync += [v.eq(valid), d.eq(payload)]
+            valid, payload = v, d
+            bits.append(v)
+        while len(bits) > 1:  # a tree of sums (one long sum is too deep for the simulator)
+            bits = [bits[k] + bits[k + 1] if k + 1 < len(bits) else bits[k]
+                    for k in range(0, len(bits), 2)]
+        m.d.comb += [span.first.ready.eq(1), span.last.valid.eq(valid),
+                     span.last.payload.eq(payload), self.in_line.eq(bits[0] if bits else 0)]
+        return m
+
+
+def span_credits(b: Bench) -> None:
+    """The credit span's invariant: the count is the fragments in the span plus the
+    FIFO's words, the FIFO never refuses a write, the credit register is the count's
+    compare. By 1-induction: at every clock, unbounded."""
+    dut = b.dut
+    span = dut.span
+    b.check(span.count == dut.in_line + span.fifo.level,
+            "span: the count is the fragments in the span plus the FIFO's words")
+    b.check(span.count <= dut.credits, "span: the count within the credits")
+    b.check(~span.overflow, "span: the FIFO never refuses a write")
+    b.check(span.credit == (span.count < dut.credits),
+            "span: the credit register is the count's compare")
+    b.cover(span.count == dut.credits, "span: every credit taken")
+
+
 # ------------------------------------------------------------ fragment stages
 
 def side_order(b: Bench) -> None:
@@ -837,6 +896,8 @@ def fifo_never_full(b: Bench) -> None:
 def _streams(core) -> list[tuple[str, object]]:
     out = [("rasterizer", core.rasterizer.o), ("perspective", core.perspective.o)]
     for name, st in core.stages.items():
+        if name == "lighting":
+            out.append(("span_exit", core.span.exit))
         if name in core.skids:
             out.append((f"skid_{name}", core.skids[name].o))
         out.append((name, st.o))
@@ -982,6 +1043,13 @@ STAGE_CHECKS: tuple[Check, ...] = (
           long=True,
           note="211 s at depth 59 (--unroll --noincr; incrementally, 600 s without an "
                "answer at depth 48); at depth 66 (90eb0c2) no answer in 1,800 s"),
+    # the credit span of VisaPlusCore, around a 4-clock stand-in, 7 credits: the FIFO's
+    # level register then has no values past its depth (the FIFO's own invariants,
+    # which the induction would need otherwise, are not exposed by Amaranth)
+    Check("credit_span.credits", "credit_span", (stall_rule, span_credits), 12, induction=2,
+          make=lambda **kw: CreditSpanHarness(**kw), cache=False,
+          note="the span's stages are a delay line here: the invariant holds for any "
+               "stages that pass every fragment (one out for one in, none held)"),
     # the fragment stages of VisaPlusCore: a delay line and a FIFO for the side data
     Check("fragment.sideband_stall_rule", "fragment", (ready_rule, stall_rule), 13,
           induction=2, make=lambda **kw: _fragment_stage("reflect", **kw), design="reflect",

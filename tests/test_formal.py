@@ -301,17 +301,32 @@ def test_lighting_credits_reports_a_short_fifo(tmp_path, monkeypatch):
     full, a last round at the last stage) the write is refused, which the induction
     must report (no BMC here reaches a full FIFO)."""
     import dataclasses
-    import types
-
-    from amaranth.lib import fifo
 
     import hdl.pipeline
+    from hdl.block_fifo import BlockFIFO
 
     def short(*, width, depth):
-        return fifo.SyncFIFOBuffered(width=width, depth=depth - 1)
+        return BlockFIFO(width=width, depth=depth - 1)
 
-    monkeypatch.setattr(hdl.pipeline, "fifo", types.SimpleNamespace(SyncFIFOBuffered=short))
+    monkeypatch.setattr(hdl.pipeline, "BlockFIFO", short)
     check = next(c for c in all_checks() if c.name == "lighting.credits")
     with pytest.raises(BmcFailure) as info:
         dataclasses.replace(check, name="seeded.short_fifo", cache=False).run(tmp_path)
     assert info.value.result.failed[0] == "induction_failed_at_k=1", info.value.result.failed
+
+
+def test_credit_span_reports_a_short_fifo(tmp_path):
+    """credit_span.credits with the FIFO one word short of the credits (6 words for 7):
+    the write the FIFO refuses, 12 clocks from reset at the earliest (7 credits taken,
+    4 clocks of line), must be reported by a BMC 16 deep (no induction)."""
+    import dataclasses
+
+    from tb.formal_stages import CreditSpanHarness
+
+    check = next(c for c in all_checks() if c.name == "credit_span.credits")
+    with pytest.raises(BmcFailure) as info:
+        dataclasses.replace(check, name="seeded.short_span_fifo", depth=16, induction=0,
+                            make=lambda **kw: CreditSpanHarness(fifo_depth=6)).run(tmp_path)
+    assert not any("induction" in f for f in info.value.result.failed)
+    assert any("never_refuses" in f for f in info.value.result.failed), \
+        info.value.result.failed

@@ -1,0 +1,99 @@
+"""Credit span: a run of stages that never stall, between a credit gate and a FIFO.
+
+A chain of stall-enabled stages (``hdl/pipeline.py``: each register loads on
+``~o.valid | o.ready``) carries its last consumer's ready back through every stage's
+enable in one clock, so the pipeline put a skid buffer before each stage (2,253 LUT4 and
+4,436 FF for seven of them at f7f6ca0). ``CreditSpan`` instead holds the ready of every
+stage of the span high, so that their enables are constants and Yosys drops them, and
+puts a FIFO at the span's end, in block RAM, which the consumer reads. Nothing is lost:
+the gate at the span's start takes a fragment only while fewer than ``credits`` are in
+the span or the FIFO (a registered count, as ``StallPipeline(credits=N)`` counts its
+own), and the FIFO has ``credits + 1`` words (a FIFO of 2 words takes at most 1
+while its output register refills). The span's stages must pass every fragment
+they take, one out for one in (a ``FragmentStage`` does); their latency only sets the
+throughput: with ``credits`` at least the span's latency plus 3 (the FIFO's two clocks
+and the count's one), the span takes a fragment at every clock while the consumer does.
+
+Members
+-------
+entry : ``In(stream.Signature(entry_shape))``: the producer's stream; ``entry.ready`` is
+    the credit register.
+first : ``Out(stream.Signature(entry_shape))``: into the span's first stage; ``first.valid``
+    is ``entry.valid & credit``, the payload ``entry``'s; its ready is not read.
+last : ``In(stream.Signature(exit_shape))``: out of the span's last stage; ``last.ready``
+    is 1.
+exit : ``Out(stream.Signature(exit_shape))``: to the consumer, from the FIFO's output
+    register (``hdl.block_fifo.BlockFIFO``, Amaranth's ``SyncFIFOBuffered`` clock for clock:
+    a fragment written is on ``exit``
+    two clocks later).
+
+Formats: the payloads are carried unchanged. Latency: the span's, plus 2 clocks.
+Throughput: one fragment per clock (see above). Resources: the FIFO (``credits`` words
+of ``exit_shape`` in block RAM, ceil(bits / 36) DP16KD for up to 512 words, and its
+output register), a count to ``credits`` and its compare.
+
+Attributes (for the checks): ``count``, the fragments taken and not yet read out of
+``exit``; ``credit``; ``overflow``, high if the span's last stage offers a fragment that
+the FIFO cannot take (never, by the count: ``tests/test_credit_span.py``, formal
+``credit_span.credits``); ``fifo``.
+"""
+
+from amaranth.hdl import Module, Signal, Value
+from amaranth.lib import stream, wiring
+from amaranth.lib.wiring import In, Out
+
+from hdl.block_fifo import BlockFIFO
+
+__all__ = ["CreditSpan", "credits_for"]
+
+
+def credits_for(latency: int) -> int:
+    """The credits that keep a span of ``latency`` clocks at one fragment per clock (its
+    latency, the FIFO's 2 clocks and the count's 1), rounded up to a power of two (the
+    words of the FIFO's memory)."""
+    if not isinstance(latency, int) or isinstance(latency, bool) or latency < 0:
+        raise ValueError(f"latency must be a non-negative int, not {latency!r}")
+    return 1 << (latency + 2).bit_length()
+
+
+class CreditSpan(wiring.Component):
+    """The gate and the FIFO around a span of stages that never stall (see the module
+    text); ``credits`` a positive int."""
+
+    def __init__(self, entry_shape, exit_shape, credits: int):
+        if not isinstance(credits, int) or isinstance(credits, bool) or credits < 1:
+            self._MustUse__silence = True  # never built: no "created but never used"
+            raise ValueError(f"credits must be a positive int, not {credits!r}")
+        self.credits = credits
+        super().__init__({
+            "entry": In(stream.Signature(entry_shape)),
+            "first": Out(stream.Signature(entry_shape)),
+            "last": In(stream.Signature(exit_shape)),
+            "exit": Out(stream.Signature(exit_shape)),
+        })
+        self.fifo = BlockFIFO(width=len(Value.cast(self.last.payload)), depth=credits + 1)
+        self.count = Signal(range(credits + 1), name="count")
+        self.credit = Signal(init=1, name="credit")
+        self.overflow = Signal(name="overflow")
+
+    def elaborate(self, platform):
+        m = Module()
+        m.submodules.fifo = q = self.fifo
+        take = self.entry.valid & self.credit
+        pop = self.exit.valid & self.exit.ready
+        count_next = Signal.like(self.count, name="count_next")
+        m.d.comb += [
+            self.entry.ready.eq(self.credit),
+            self.first.valid.eq(take),
+            self.first.payload.eq(self.entry.payload),
+            self.last.ready.eq(1),
+            q.w_data.eq(self.last.payload),
+            q.w_en.eq(self.last.valid),
+            self.overflow.eq(self.last.valid & ~q.w_rdy),
+            self.exit.valid.eq(q.r_rdy),
+            self.exit.payload.eq(q.r_data),
+            q.r_en.eq(self.exit.ready),
+            count_next.eq(self.count + take - pop),
+        ]
+        m.d.sync += [self.count.eq(count_next), self.credit.eq(count_next < self.credits)]
+        return m
