@@ -17,9 +17,12 @@ and the count's one), the span takes a fragment at every clock while the consume
 Members
 -------
 entry : ``In(stream.Signature(entry_shape))``: the producer's stream; ``entry.ready`` is
-    the credit register.
+    the credit register AND ``first.ready``.
 first : ``Out(stream.Signature(entry_shape))``: into the span's first stage; ``first.valid``
-    is ``entry.valid & credit``, the payload ``entry``'s; its ready is not read.
+    is ``entry.valid & credit``, the payload ``entry``'s. Its ready is honoured, so that
+    stages that do stall (a test's stall gates) lose nothing either; in the pipeline it
+    is 1 (every stage's ``i.ready`` is its enable, ``~o.valid | o.ready``, and the last
+    one's ``o.ready`` is ``last.ready``), which Yosys propagates in a flat netlist.
 last : ``In(stream.Signature(exit_shape))``: out of the span's last stage; ``last.ready``
     is 1.
 exit : ``Out(stream.Signature(exit_shape))``: to the consumer, from the FIFO's output
@@ -79,12 +82,12 @@ class CreditSpan(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         m.submodules.fifo = q = self.fifo
-        take = self.entry.valid & self.credit
+        take = self.entry.valid & self.credit & self.first.ready
         pop = self.exit.valid & self.exit.ready
         count_next = Signal.like(self.count, name="count_next")
         m.d.comb += [
-            self.entry.ready.eq(self.credit),
-            self.first.valid.eq(take),
+            self.entry.ready.eq(self.credit & self.first.ready),
+            self.first.valid.eq(self.entry.valid & self.credit),
             self.first.payload.eq(self.entry.payload),
             self.last.ready.eq(1),
             q.w_data.eq(self.last.payload),

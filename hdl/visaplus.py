@@ -192,9 +192,8 @@ class VisaPlusCore(wiring.Component):
         wiring.connect(m, wiring.flipped(self.i), rast.i)
         wiring.connect(m, rast.o, persp.i)
 
-        def feed(prev, nxt, ready=None):  # a stream into the next, field by field
-            m.d.comb += [nxt.valid.eq(prev.valid),
-                         prev.ready.eq(nxt.ready if ready is None else ready)]
+        def feed(prev, nxt):  # a stream into the next, field by field
+            m.d.comb += [nxt.valid.eq(prev.valid), prev.ready.eq(nxt.ready)]
             for k in layout_fields(nxt.payload.shape()):
                 m.d.comb += getattr(nxt.payload, k).eq(getattr(prev.payload, k))
 
@@ -209,8 +208,9 @@ class VisaPlusCore(wiring.Component):
             if name in self.skids:
                 feed(prev, self.skids[name].i)
                 prev = self.skids[name].o
-            # inside the span every ready is 1: said outright, not left to Yosys to find
-            feed(prev, stage.i, ready=1 if name in CREDIT_SPAN[1:] else None)
+            # (inside the span every ready is the span's last.ready, 1, through the stages'
+            # enables: not forced, so that stall gates around a stage lose nothing)
+            feed(prev, stage.i)
             prev = stage.o
         wiring.connect(m, prev, wiring.flipped(self.o))
 
