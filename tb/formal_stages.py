@@ -809,11 +809,12 @@ def lighting_schedule(b: Bench) -> None:
 # ------------------------------------------------------------ the credit span
 
 class CreditSpanHarness(wiring.Component):
-    """A ``CreditSpan`` (``hdl/credit_span.py``) around a free-running delay line of
-    ``latency`` clocks, a stand-in for stages that never stall: ``i`` is the span's
-    entry, ``o`` its exit; ``in_line``, the valid bits in the delay line; ``fifo_depth``
-    replaces the FIFO (a seeded bug: too short for the credits). Also used by
-    ``tests/test_credit_span.py``."""
+    """A ``CreditSpan`` (``hdl/credit_span.py``) around a delay line of ``latency``
+    clocks, a stand-in for its stages: ``i`` is the span's entry, ``o`` its exit;
+    ``in_line``, the valid bits in the delay line; ``go`` (high by default) advances the
+    line, and while it is low the line holds, as stages stalled by a test's stall gates
+    would (the pipeline's never are); ``fifo_depth`` replaces the FIFO (a seeded bug: too
+    short for the credits). Also used by ``tests/test_credit_span.py``."""
 
     def __init__(self, latency: int = 4, credits: int = 7, width: int = 16,
                  fifo_depth: int | None = None):
@@ -828,7 +829,8 @@ class CreditSpanHarness(wiring.Component):
         self.span_latency, self.credits = latency, credits
         super().__init__({"i": wiring.In(stream.Signature(unsigned(width))),
                           "o": wiring.Out(stream.Signature(unsigned(width))),
-                          "in_line": wiring.Out(range(latency + 1))})
+                          "in_line": wiring.Out(range(latency + 1)),
+                          "go": wiring.In(1, init=1)})
 
     def elaborate(self, platform):
         m = Module()
@@ -839,13 +841,14 @@ class CreditSpanHarness(wiring.Component):
         bits = []
         for k in range(self.span_latency):
             v, d = Signal(name=f"line_valid{k}"), Signal.like(payload, name=f"line{k}")
-            m.d.sync += [v.eq(valid), d.eq(payload)]
+            with m.If(self.go):
+                m.d.sync += [v.eq(valid), d.eq(payload)]
             valid, payload = v, d
             bits.append(v)
         while len(bits) > 1:  # a tree of sums (one long sum is too deep for the simulator)
             bits = [bits[k] + bits[k + 1] if k + 1 < len(bits) else bits[k]
                     for k in range(0, len(bits), 2)]
-        m.d.comb += [span.first.ready.eq(1), span.last.valid.eq(valid),
+        m.d.comb += [span.first.ready.eq(self.go), span.last.valid.eq(valid & self.go),
                      span.last.payload.eq(payload), self.in_line.eq(bits[0] if bits else 0)]
         return m
 
@@ -853,7 +856,7 @@ class CreditSpanHarness(wiring.Component):
 def span_credits(b: Bench) -> None:
     """The credit span's invariant: the count is the fragments in the span plus the
     FIFO's words, the FIFO never refuses a write, the credit register is the count's
-    compare. By 1-induction: at every clock, unbounded."""
+    compare; with the stand-in's stalls too. By 2-induction: at every clock, unbounded."""
     dut = b.dut
     span = dut.span
     b.check(span.count == dut.in_line + span.fifo.level,

@@ -10,7 +10,7 @@ from hdl.credit_span import CreditSpan, credits_for
 from tb.formal_stages import CreditSpanHarness
 
 
-def _run(latency, credits, p_valid, p_ready, n, seed, *, fifo_depth=None):
+def _run(latency, credits, p_valid, p_ready, n, seed, *, fifo_depth=None, p_go=1.0):
     """Random entry valid and exit ready; returns (sent, received, clocks, faults), the
     faults the clocks where the FIFO refused a write or the count was not the fragments
     in the delay line plus the FIFO's words. Asserts every clock: the stream rule on
@@ -27,6 +27,8 @@ def _run(latency, credits, p_valid, p_ready, n, seed, *, fifo_depth=None):
         while len(got) < n and clocks[0] < 40 * n + 1000:
             send = k < n and rng.random() < p_valid
             ready = bool(rng.random() < p_ready)
+            go = bool(rng.random() < p_go)  # the stand-in's stages advance
+            ctx.set(dut.go, go)
             ctx.set(dut.i.valid, send)
             ctx.set(dut.i.payload, k if send else 0xFFFF)
             ctx.set(dut.o.ready, 0)
@@ -44,11 +46,11 @@ def _run(latency, credits, p_valid, p_ready, n, seed, *, fifo_depth=None):
             if valid and ready:
                 got.append(payload)
             held.update(valid=bool(valid and not ready), payload=payload)
-            taken = send and r0
+            taken = send and bool(ctx.get(dut.i.ready))
             if taken:
                 sent.append(k)
                 k += 1
-            if latency:
+            if latency and go:
                 line[:] = [int(taken), *line[:-1]]
             clocks[0] += 1
             await ctx.tick()
@@ -110,3 +112,13 @@ def test_credits_for():
     for bad in (-1, 2.0, True):
         with pytest.raises(ValueError, match="latency must be a non-negative int"):
             credits_for(bad)
+
+
+@pytest.mark.parametrize(("latency", "seed"), [(0, 10), (6, 11), (20, 12)])
+def test_stages_that_stall_lose_nothing(latency, seed):
+    """With the stand-in's stages held 40% of the clocks (as a test's stall gates hold
+    the pipeline's), entry.ready follows first.ready: in order, none lost, the count
+    right at every clock."""
+    sent, got, _, faults = _run(latency, credits_for(latency), 0.9, 0.6, 1500, seed, p_go=0.6)
+    assert got == sent == list(range(1500))
+    assert faults == 0
