@@ -1028,12 +1028,14 @@ STAGE_CHECKS: tuple[Check, ...] = (
           make=lambda **kw: stage("rasterizer", **kw), long=True,
           note="51 CPU s before the four-stage rasterizer (fdcc11e); not rerun since"),
     # lighting: one pixel per K clocks
+    # deep enough for the cover: the first result leaves the output FIFO and stalls
     Check("lighting.stall_rule", "lighting", (stall_rule, lighting_credits),
-          _stage_latency("lighting") + 2 + _LIGHTING_SETTLE,
+          _stage_latency("lighting") + 5 + _LIGHTING_SETTLE,
           induction=2,
           make=lambda **kw: LightingCredits(stage("lighting", **kw)), long=True,
-          note="145.7 s at depth 60 (90eb0c2, with the stall enable's copies); the "
-               "stage without a stall enable (output FIFO, credits) not rerun"),
+          note="145.7 s at depth 60 (90eb0c2, with the stall enable's copies); without "
+               "the enable (output FIFO, credits), at 63 the cover 'a stall ends' was out "
+               "of reach; at 66 proven in 902.5 s (2d9db87, the machine loaded)"),
     Check("lighting.credits", "lighting", (lighting_credits,), 2, induction=1,
           smtbmc_args=CONTROL_ARGS, make=lambda **kw: LightingCredits(stage("lighting", **kw))),
     # (the schedule takes its first pixel STATE_SETTLE clocks after reset)
