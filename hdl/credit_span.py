@@ -47,7 +47,7 @@ from amaranth.lib.wiring import In, Out
 
 from hdl.block_fifo import BlockFIFO
 
-__all__ = ["CreditSpan", "credits_for"]
+__all__ = ["CreditSpan", "CreditedFIFO", "credits_for"]
 
 
 def credits_for(latency: int) -> int:
@@ -57,6 +57,39 @@ def credits_for(latency: int) -> int:
     if not isinstance(latency, int) or isinstance(latency, bool) or latency < 0:
         raise ValueError(f"latency must be a non-negative int, not {latency!r}")
     return 1 << (latency + 2).bit_length()
+
+
+class CreditedFIFO:
+    """The credit rule that ``CreditSpan`` and ``StallPipeline(credits=N)`` share: a
+    ``BlockFIFO`` of ``credits + 1`` words of ``width`` bits, ``count`` (the items taken
+    and not yet read out of it) and ``credit``, the register ``count < credits`` after
+    the clock's take and pop, which the owner makes its ``i.ready``. ``overflow``: a
+    write the FIFO refused (never, by the count). The owner adds ``fifo`` as a
+    submodule and calls :meth:`connect`."""
+
+    def __init__(self, width: int, credits: int):
+        self.credits = credits
+        self.fifo = BlockFIFO(width=width, depth=credits + 1)
+        self.count = Signal(range(credits + 1), name="count")
+        self.credit = Signal(init=1, name="credit")
+        self.overflow = Signal(name="overflow")
+
+    def connect(self, m, *, take, w_valid, w_data, o):
+        """Write ``w_data`` while ``w_valid``, read out into the stream ``o``; count
+        ``take`` (an item that will be written) in and ``o``'s transfers out."""
+        q = self.fifo
+        pop = o.valid & o.ready
+        count_next = Signal.like(self.count, name="count_next")
+        m.d.comb += [
+            q.w_data.eq(w_data),
+            q.w_en.eq(w_valid),
+            self.overflow.eq(w_valid & ~q.w_rdy),
+            o.valid.eq(q.r_rdy),
+            o.payload.eq(q.r_data),
+            q.r_en.eq(o.ready),
+            count_next.eq(self.count + take - pop),
+        ]
+        m.d.sync += [self.count.eq(count_next), self.credit.eq(count_next < self.credits)]
 
 
 class CreditSpan(wiring.Component):
@@ -74,29 +107,22 @@ class CreditSpan(wiring.Component):
             "last": In(stream.Signature(exit_shape)),
             "exit": Out(stream.Signature(exit_shape)),
         })
-        self.fifo = BlockFIFO(width=len(Value.cast(self.last.payload)), depth=credits + 1)
-        self.count = Signal(range(credits + 1), name="count")
-        self.credit = Signal(init=1, name="credit")
-        self.overflow = Signal(name="overflow")
+        self._rule = rule = CreditedFIFO(len(Value.cast(self.last.payload)), credits)
+        self.count, self.credit, self.overflow = rule.count, rule.credit, rule.overflow
+
+    @property
+    def fifo(self):
+        return self._rule.fifo
 
     def elaborate(self, platform):
         m = Module()
-        m.submodules.fifo = q = self.fifo
-        take = self.entry.valid & self.credit & self.first.ready
-        pop = self.exit.valid & self.exit.ready
-        count_next = Signal.like(self.count, name="count_next")
+        m.submodules.fifo = self.fifo
         m.d.comb += [
             self.entry.ready.eq(self.credit & self.first.ready),
             self.first.valid.eq(self.entry.valid & self.credit),
             self.first.payload.eq(self.entry.payload),
             self.last.ready.eq(1),
-            q.w_data.eq(self.last.payload),
-            q.w_en.eq(self.last.valid),
-            self.overflow.eq(self.last.valid & ~q.w_rdy),
-            self.exit.valid.eq(q.r_rdy),
-            self.exit.payload.eq(q.r_data),
-            q.r_en.eq(self.exit.ready),
-            count_next.eq(self.count + take - pop),
         ]
-        m.d.sync += [self.count.eq(count_next), self.credit.eq(count_next < self.credits)]
+        self._rule.connect(m, take=self.entry.valid & self.credit & self.first.ready,
+                           w_valid=self.last.valid, w_data=self.last.payload, o=self.exit)
         return m

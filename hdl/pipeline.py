@@ -38,7 +38,7 @@ Tables: ``pipe.rom`` reads a ROM through a register (on ECP5 the DP16KD's own).
 from amaranth.hdl import Cat, Const, Mux, Shape, Signal, Value, ValueCastable
 from amaranth.utils import ceil_log2
 
-from hdl.block_fifo import BlockFIFO
+from hdl.credit_span import CreditedFIFO
 from hdl.ecp5 import registered_delay, registered_mul, registered_rom
 from model.formats import FABRIC_MUL_BITS
 
@@ -127,25 +127,12 @@ class StallPipeline:
         m.d.sync += self.valid.eq(self._shifted(self.valid))
         self._copies.append((self.en, self.valid))
         self.out = Signal(o.payload.shape(), name="out")
-        m.submodules.out_fifo = self.out_fifo = out_fifo = BlockFIFO(
-            width=len(Value.cast(self.out)), depth=credits + 1)
-        self.credit = Signal(init=1, name="credit")
+        rule = CreditedFIFO(len(Value.cast(self.out)), credits)
+        m.submodules.out_fifo = self.out_fifo = rule.fifo
+        self.credit, self.count, self.overflow = rule.credit, rule.count, rule.overflow
         self.take = Signal(name="take")
-        self.count = Signal(range(credits + 1), name="count")
-        self.overflow = Signal(name="overflow")
-        pop = o.valid & o.ready
-        count_next = Signal.like(self.count, name="count_next")
-        m.d.comb += [
-            out_fifo.w_data.eq(self.out),
-            out_fifo.w_en.eq(self.valid[-1]),
-            self.overflow.eq(self.valid[-1] & ~out_fifo.w_rdy),
-            o.valid.eq(out_fifo.r_rdy),
-            o.payload.eq(out_fifo.r_data),
-            out_fifo.r_en.eq(o.ready),
-            i.ready.eq(self.credit),
-            count_next.eq(self.count + self.take - pop),
-        ]
-        m.d.sync += [self.count.eq(count_next), self.credit.eq(count_next < credits)]
+        m.d.comb += i.ready.eq(self.credit)
+        rule.connect(m, take=self.take, w_valid=self.valid[-1], w_data=self.out, o=o)
 
     def _new_copy(self, en, valid):
         """Drive ``en`` and ``valid`` as a copy of the enable and its valid chain,

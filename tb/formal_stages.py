@@ -825,7 +825,7 @@ class CreditSpanHarness(wiring.Component):
         self.span = CreditSpan(unsigned(width), unsigned(width), credits)
         if fifo_depth is not None:
             self.span.fifo._MustUse__used = True  # replaced, never elaborated
-            self.span.fifo = BlockFIFO(width=width, depth=fifo_depth)
+            self.span._rule.fifo = BlockFIFO(width=width, depth=fifo_depth)
         self.span_latency, self.credits = latency, credits
         super().__init__({"i": wiring.In(stream.Signature(unsigned(width))),
                           "o": wiring.Out(stream.Signature(unsigned(width))),

@@ -302,13 +302,13 @@ def test_lighting_credits_reports_a_short_fifo(tmp_path, monkeypatch):
     must report (no BMC here reaches a full FIFO)."""
     import dataclasses
 
-    import hdl.pipeline
+    import hdl.credit_span
     from hdl.block_fifo import BlockFIFO
 
     def short(*, width, depth):
         return BlockFIFO(width=width, depth=depth - 1)
 
-    monkeypatch.setattr(hdl.pipeline, "BlockFIFO", short)
+    monkeypatch.setattr(hdl.credit_span, "BlockFIFO", short)
     check = next(c for c in all_checks() if c.name == "lighting.credits")
     with pytest.raises(BmcFailure) as info:
         dataclasses.replace(check, name="seeded.short_fifo", cache=False).run(tmp_path)
