@@ -586,26 +586,35 @@ class Lighting(wiring.Component):
                     name=f"{pre}_r1_18", shape=signed(8))
         r2_18 = reg(field(17, "k2_shift") - pipe.delay(ln["sq_exp"], 1, name=f"{pre}_se"),
                     name=f"{pre}_r2_18", shape=signed(8))
-        # ---- 19: partial sums of the dots; the shifted terms with one rounding bit
+        # ---- 19: partial sums of the dots. The attenuation terms' right shifts by
+        # r[:6] in two clocks, by r[4:6] (0, 16, 32 or 48) at 19 and by r[:4] at 20, with
+        # one rounding bit: the whole shift in the clock after the multiplier's output
+        # register was the stage's limit on every seed at aee2761 (8.07-8.45 ns from the
+        # MULT18X18D, 6.6-7.0 of it routing). q has the clock to spare: it waited a
+        # clock in a plain register before its leading-zero count.
         pn19 = [reg(pn18[0] + pn18[1], name=f"{pre}_pn01_19"), reg(pn18[2], name=f"{pre}_pn2_19")]
         pa19 = [reg(pa18[0] + pa18[1], name=f"{pre}_pa01_19"), reg(pa18[2], name=f"{pre}_pa2_19")]
         tw = p1_18.shape().width + 1
-        t19, sat19 = [], []
+        t20, sat19 = [], []
         for k, (prod, r) in enumerate(((p1_18, r1_18), (p2_18, r2_18))):
-            t19.append(reg(((prod << 1) >> r.as_unsigned()[:6])[:tw], name=f"{pre}_t{k}19",
-                           shape=unsigned(tw)))
+            shift = r.as_unsigned()[:6]
+            coarse19 = reg(((prod << 1) >> Cat(Const(0, 4), shift[4:6]))[:tw],
+                           name=f"{pre}_tcoarse{k}19", shape=unsigned(tw))
+            fine19 = reg(shift[:4], name=f"{pre}_tfine{k}19")
+            t20.append(reg(coarse19 >> fine19, name=f"{pre}_t{k}20", shape=unsigned(tw)))
             sat19.append(reg((r <= 0) & (prod != 0), name=f"{pre}_sat{k}19"))
-        # ---- 20: dots exact at 2V fraction bits; T1 + T2 rounded. (t + 1) >> 1 is
+        # ---- 20: dots exact at 2V fraction bits; 21: T1 + T2 rounded. (t + 1) >> 1 is
         # (t >> 1) + t[0]: the two low bits are carry-ins, T1's here and T2's in q, not
         # two incrementers
         dn20 = reg(pn19[0] + pn19[1], name=f"{pre}_dn20", shape=signed(2 * V + 6))
         da20 = reg(pa19[0] + pa19[1], name=f"{pre}_da20", shape=signed(2 * V + 6))
-        t20 = reg((t19[0] >> 1) + (t19[1] >> 1) + t19[0][0], name=f"{pre}_t20",
+        t21 = reg((t20[0] >> 1) + (t20[1] >> 1) + t20[0][0], name=f"{pre}_t21",
                   shape=unsigned(tw))
-        tc20 = reg(t19[1][0], name=f"{pre}_tc20")
-        sat20 = reg(sat19[0] | sat19[1], name=f"{pre}_sat20")
-        # ---- 21: diff, q, and c for the DirectPhong operand and the cone compare; 22:
-        # those two (each a carry chain behind c's)
+        tc21 = reg(t20[1][0], name=f"{pre}_tc21")
+        sat21 = pipe.delay(reg(sat19[0] | sat19[1], name=f"{pre}_sat20"), 1,
+                           name=f"{pre}_sat21")
+        # ---- 21: diff, and c for the DirectPhong operand and the cone compare; 22:
+        # those two (each a carry chain behind c's), and q
         # Every use of a dot d (c = -dS or dR, dN) reads only hi = d >> (V - 1) and
         # whether d is 0: round(d / 2**V) = (hi + 1) >> 1, and the cone threshold
         # cos_cutoff 2**(2V - 15) is a multiple of 2**(V - 1). So c is negated at hi's width,
@@ -641,15 +650,14 @@ class Lighting(wiring.Component):
         dval, dpos = unit(dn20 >> (V - 1), dn20.any(), "d")
         diff21 = reg(dval, name=f"{pre}_diff21", shape=unsigned(V + 1))
         dpos21 = reg(dpos, name=f"{pre}_dpos21")
-        qsum = Signal(unsigned(tw + 2), name=f"{pre}_qsum20")
-        m.d.comb += qsum.eq(field(20, "k0") + t20 + tc20)
-        qsat, _ = saturate(m, qsum, Q_FORMAT, f"{pre}_qsat20")
-        q21 = reg(Mux(sat20, Q_FORMAT.max_code, qsat), name=f"{pre}_q21")
+        qsum = Signal(unsigned(tw + 2), name=f"{pre}_qsum21")
+        m.d.comb += qsum.eq(field(21, "k0") + t21 + tc21)
+        qsat, _ = saturate(m, qsum, Q_FORMAT, f"{pre}_qsat21")
+        q22 = reg(Mux(sat21, Q_FORMAT.max_code, qsat), name=f"{pre}_q22")
         # ---- 23-35: x^n, the specular term (phase 1) or the spot factor (phase 0)
         y35, _ = phong_stages(m, pipe, x22, n22, p.phong, prefix=f"{pre}_phong")
         assert 22 + PHONG_LATENCY == 35
-        # ---- 22-24: q normalised to the divider's 24 bits (the top bit set, q > 0)
-        q22 = reg(q21, name=f"{pre}_q22")
+        # ---- 23, 24: q normalised to the divider's 24 bits (the top bit set, q > 0)
         lz23 = reg(leading_zeros(m, q22, name=f"{pre}_qlz22"), name=f"{pre}_qlz23")
         q23 = reg(q22, name=f"{pre}_q23")
         drop = Q_FORMAT.width - p.recip.width
