@@ -15,16 +15,17 @@ read port, and marks the memory ``no_rw_check``.
 
 That is safe because this FIFO never reads the word it writes: it writes at ``produce``
 only while not full and reads at ``consume`` only while not empty, and the two pointers
-are equal only when it is empty or full. ``tests/test_block_fifo.py`` checks it against
+are equal only when it is empty or full. ``block_fifo.no_collision`` (``python -m
+tb.formal``) proves it by induction for any traffic, on the attributes ``produce``,
+``consume`` and ``inner_level`` (the memory's words; the output register holds one more
+while ``r_rdy``). ``tests/test_block_fifo.py`` checks the FIFO against
 ``SyncFIFOBuffered`` in Amaranth's simulator (every output, every clock, random traffic)
 and the synthesized netlist under Icarus against this class, the DP16KD model's
 collision check armed.
 
 Formats, latency and throughput: those of ``amaranth.lib.fifo.SyncFIFOBuffered`` (any
 ``width``, ``depth`` words; a word written is on ``r_data`` two clocks later; one word
-per clock in and out), whose ports and ``level`` it has. ``produce``, ``consume`` and
-``inner_level`` (the memory's words; the output register holds one more while
-``r_rdy``) are attributes, for the formal checks' invariants.
+per clock in and out), whose ports and ``level`` it has.
 """
 
 from amaranth.hdl import Module, Mux, Signal

@@ -868,6 +868,62 @@ def span_credits(b: Bench) -> None:
     b.cover(span.count == dut.credits, "span: every credit taken")
 
 
+class BlockFIFOHarness(wiring.Component):
+    """A ``BlockFIFO`` (``hdl/block_fifo.py``) with its ports free. ``produce_init``
+    starts the write pointer elsewhere: a seeded bug, after which the pointers meet
+    while the memory holds words."""
+
+    def __init__(self, depth: int = 6, width: int = 2, produce_init: int = 0):
+        from hdl.block_fifo import BlockFIFO
+        self.fifo = BlockFIFO(width=width, depth=depth)
+        if produce_init:
+            self.fifo.produce = Signal.like(self.fifo.produce, init=produce_init,
+                                            name="produce")
+        super().__init__({"w_en": wiring.In(1), "w_data": wiring.In(width),
+                          "r_en": wiring.In(1), "w_rdy": wiring.Out(1),
+                          "r_rdy": wiring.Out(1), "r_data": wiring.Out(width)})
+
+    def elaborate(self, platform):
+        m = Module()
+        m.submodules.fifo = f = self.fifo
+        m.d.comb += [f.w_en.eq(self.w_en), f.w_data.eq(self.w_data), f.r_en.eq(self.r_en),
+                     self.w_rdy.eq(f.w_rdy), self.r_rdy.eq(f.r_rdy), self.r_data.eq(f.r_data)]
+        return m
+
+
+def _block_fifo_moves(f):
+    """(write, read): a word written into ``BlockFIFO`` ``f``'s memory, a word read from it."""
+    return f.w_rdy & f.w_en, (f.inner_level != 0) & (~f.r_rdy | f.r_en)
+
+
+def block_fifo_pointers(b: Bench) -> None:
+    """``BlockFIFO``'s pointer invariant: the write pointer is the read pointer plus the
+    memory's words (modulo its size). It makes :func:`block_fifo_no_collision` inductive."""
+    f = b.dut.fifo
+    words = f.depth - 1
+    ahead = f.consume + f.inner_level
+    b.check(f.inner_level <= words, "block fifo: the memory's words within its size")
+    b.check(f.consume < words, "block fifo: the read pointer within the memory")
+    b.check(f.produce == Mux(ahead >= words, ahead - words, ahead),
+            "block fifo: the write pointer is the read pointer plus the memory's words")
+
+
+def block_fifo_no_collision(b: Bench) -> None:
+    """What lets ``BlockFIFO`` mark its memory ``no_rw_check``: it never reads the word
+    it writes in the same clock (so a DP16KD, which promises nothing then, needs no
+    collision logic)."""
+    f = b.dut.fifo
+    write, read = _block_fifo_moves(f)
+    b.check(~(write & read & (f.produce == f.consume)),
+            "block fifo: never reads the word it writes")
+    b.cover(write & read & (f.inner_level == f.depth - 2),
+            "block fifo: a write and a read with one word free")
+    b.cover(~f.w_rdy, "block fifo: full")
+
+
+BLOCK_FIFO_PROPERTIES = (block_fifo_pointers, block_fifo_no_collision)
+
+
 # ------------------------------------------------------------ fragment stages
 
 def side_order(b: Bench) -> None:
@@ -1049,12 +1105,20 @@ STAGE_CHECKS: tuple[Check, ...] = (
           note="211 s at depth 59 (--unroll --noincr; incrementally, 600 s without an "
                "answer at depth 48); at depth 66 (90eb0c2) no answer in 1,800 s"),
     # the credit span of VisaPlusCore, around a 4-clock stand-in, 7 credits: the FIFO's
-    # level register then has no values past its depth (the FIFO's own invariants,
-    # which the induction would need otherwise, are not exposed by Amaranth)
+    # level register then has no values past its depth (other credits would need the
+    # FIFO's own invariant, block_fifo_pointers, in the induction)
     Check("credit_span.credits", "credit_span", (stall_rule, span_credits), 12, induction=2,
           make=lambda **kw: CreditSpanHarness(**kw), cache=False,
           note="the span's stages are a delay line here: the invariant holds for any "
                "stages that pass every fragment (one out for one in, none held)"),
+    # the block FIFO's memory read and write never meet (words 5: the wrapping pointer;
+    # 8: a power of two); its ports free at every clock
+    Check("block_fifo.no_collision", "block_fifo", BLOCK_FIFO_PROPERTIES, 12,
+          induction=2, params=(("depth", 6),), make=lambda **kw: BlockFIFOHarness(**kw),
+          state="free", cache=False),
+    Check("block_fifo.no_collision_pow2", "block_fifo", BLOCK_FIFO_PROPERTIES, 12,
+          induction=2, params=(("depth", 9),), make=lambda **kw: BlockFIFOHarness(**kw),
+          state="free", cache=False),
     # the fragment stages of VisaPlusCore: a delay line and a FIFO for the side data
     Check("fragment.sideband_stall_rule", "fragment", (ready_rule, stall_rule), 13,
           induction=2, make=lambda **kw: _fragment_stage("reflect", **kw), design="reflect",

@@ -1,8 +1,6 @@
 """hdl.block_fifo: clock for clock the FIFO it stands for (Amaranth's SyncFIFOBuffered),
 mapped by Yosys without collision logic, and its netlist under Icarus the same again."""
 
-import os
-import subprocess
 
 import numpy as np
 import pytest
@@ -12,8 +10,7 @@ from amaranth.lib.wiring import In, Out
 from amaranth.sim import Simulator
 
 from hdl.block_fifo import BlockFIFO
-from hdl.ecp5 import write_sim_models
-from tests.test_ecp5 import TB, _tools, synthesise
+from tests.test_ecp5 import run_under_icarus, synthesise
 
 
 class _Pair(wiring.Component):
@@ -120,7 +117,6 @@ def test_netlist_has_no_collision_logic_and_runs_as_the_class(tmp_path, depth):
     read of the word being written, its trace equals Amaranth's of the class, clock by
     clock, outputs included while the output is held."""
     width = 18
-    _, iverilog, vvp, share = _tools()
     plain_cells = synthesise(_Stream(fifo.SyncFIFOBuffered, width, depth), "plain",
                              tmp_path / "plain")[1]
     netlist, cells = synthesise(_Stream(BlockFIFO, width, depth), "bfifo", tmp_path)
@@ -135,22 +131,7 @@ def test_netlist_has_no_collision_logic_and_runs_as_the_class(tmp_path, depth):
     p_valid = np.choose(phase, [1.0, 0.3, 0.7])
     p_ready = np.choose(phase, [0.05, 0.95, 0.7])
     pattern = (rng.random(cycles) < p_valid).astype(int) | (rng.random(cycles) < p_ready) << 1
-    work = netlist.parent
-    (work / "vectors.hex").write_text("\n".join(f"{v:x}" for v in vectors) + "\n")
-    (work / "pattern.hex").write_text("\n".join(f"{v:x}" for v in pattern) + "\n")
-    (work / "tb.v").write_text(TB.format(top="bfifo", iw=width, ow=width, n=n, cycles=cycles))
-    write_sim_models(work)
-    fabric = (share / "common_sim.vh").read_text().replace(
-        '$error("unsupported COMB mode %s", MODE);', "")
-    (work / "fabric.v").write_text(fabric + (share / "ccu2c_sim.vh").read_text())
-    proc = subprocess.run([iverilog, "-g2012", "-DNO_INCLUDES", "-o", "sim.vvp", "fabric.v",
-                           "ecp5_sim_models.v", netlist.name, "tb.v"],
-                          cwd=work, capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    proc = subprocess.run([vvp, "-n", "sim.vvp"], cwd=work, capture_output=True, text=True,
-                          env={**os.environ, "LC_ALL": "C"})
-    assert proc.returncode == 0 and "not modelled" not in proc.stdout, proc.stdout[-2000:]
-    got = [ln for ln in (work / "trace.txt").read_text().split("\n") if ln]
+    got = run_under_icarus(netlist, "bfifo", width, width, vectors, pattern)
     want = _amaranth_trace(_Stream(BlockFIFO, width, depth), vectors, pattern)
     assert len(got) == len(want) == cycles
     full = 0

@@ -416,21 +416,18 @@ endmodule
 """
 
 
-def simulate_netlist(netlist: Path, top: str, in_layout, out_layout, inputs: dict,
-                     expected: dict, latency: int, *, seed: int = 0) -> dict:
-    """Run ``netlist`` under Icarus on ``inputs`` with random valid and ready, and check
-    every clock against the stall-pipeline model and ``expected``; returns counts."""
+def run_under_icarus(netlist: Path, top: str, in_width: int, out_width: int,
+                     vectors, pattern) -> list[str]:
+    """Run ``netlist`` (module ``top``) in :data:`TB` under Icarus: ``vectors`` (packed
+    inputs) are offered in order, clock ``k`` with valid ``pattern[k] & 1`` and ready
+    ``pattern[k] >> 1``, for ``len(pattern)`` clocks. Returns the trace, a line per clock:
+    in valid, out ready, in ready, out valid, out payload (hex)."""
     _, iverilog, vvp, share = _tools()
     work = netlist.parent
-    n = len(next(iter(inputs.values())))
-    rng = np.random.default_rng(seed)
-    cycles = int(n / 0.75 / 0.75 * 1.3) + 50 + latency
-    pattern = (rng.random(cycles) < 0.75).astype(int) | (rng.random(cycles) < 0.75) << 1
-    (work / "vectors.hex").write_text(
-        "\n".join(f"{pack(in_layout, inputs, k):x}" for k in range(n)) + "\n")
-    (work / "pattern.hex").write_text("\n".join(f"{v:x}" for v in pattern) + "\n")
-    (work / "tb.v").write_text(TB.format(top=top, iw=in_layout.size, ow=out_layout.size,
-                                         n=n, cycles=cycles))
+    (work / "vectors.hex").write_text("\n".join(f"{int(v):x}" for v in vectors) + "\n")
+    (work / "pattern.hex").write_text("\n".join(f"{int(v):x}" for v in pattern) + "\n")
+    (work / "tb.v").write_text(TB.format(top=top, iw=in_width, ow=out_width, n=len(vectors),
+                                         cycles=len(pattern)))
     write_sim_models(work)
     # Yosys's fabric models as they are, but for one elaboration-time $error (in the
     # TRELLIS_COMB model, which a synth_ecp5 netlist does not use) that Icarus 11 rejects
@@ -444,10 +441,22 @@ def simulate_netlist(netlist: Path, top: str, in_layout, out_layout, inputs: dic
     proc = subprocess.run([vvp, "-n", "sim.vvp"], cwd=work, capture_output=True, text=True,
                           env={**os.environ, "LC_ALL": "C"})
     assert proc.returncode == 0 and "not modelled" not in proc.stdout, proc.stdout[-2000:]
+    return [ln for ln in (work / "trace.txt").read_text().split("\n") if ln]
+
+
+def simulate_netlist(netlist: Path, top: str, in_layout, out_layout, inputs: dict,
+                     expected: dict, latency: int, *, seed: int = 0) -> dict:
+    """Run ``netlist`` under Icarus on ``inputs`` with random valid and ready, and check
+    every clock against the stall-pipeline model and ``expected``; returns counts."""
+    n = len(next(iter(inputs.values())))
+    rng = np.random.default_rng(seed)
+    cycles = int(n / 0.75 / 0.75 * 1.3) + 50 + latency
+    pattern = (rng.random(cycles) < 0.75).astype(int) | (rng.random(cycles) < 0.75) << 1
+    trace = run_under_icarus(netlist, top, in_layout.size, out_layout.size,
+                             [pack(in_layout, inputs, k) for k in range(n)], pattern)
     model = StallPipelineModel(latency)
     received = sent = stalled = 0
-    lines = (work / "trace.txt").read_text().split("\n")
-    for clock, line in enumerate(ln for ln in lines if ln):
+    for clock, line in enumerate(trace):
         in_valid, out_ready, in_ready, out_valid, payload = line.split()
         in_valid, out_ready = in_valid == "1", out_ready == "1"
         want_valid, token, want_ready = model.outputs(out_ready)

@@ -330,3 +330,22 @@ def test_credit_span_reports_a_short_fifo(tmp_path):
     assert not any("induction" in f for f in info.value.result.failed)
     assert any("never_refuses" in f for f in info.value.result.failed), \
         info.value.result.failed
+
+
+def test_block_fifo_collision_is_reported(tmp_path):
+    """block_fifo.no_collision's collision property alone, with the write pointer started one
+    word ahead (a seeded bug): with 4 of the 5 words held, the pointers meet and a write
+    and a read of one word are allowed; a BMC 12 deep must report it."""
+    import dataclasses
+
+    from tb.formal_stages import BlockFIFOHarness, block_fifo_no_collision
+
+    check = next(c for c in all_checks() if c.name == "block_fifo.no_collision")
+
+    with pytest.raises(BmcFailure) as info:
+        dataclasses.replace(check, name="seeded.block_fifo_pointer", induction=0,
+                            properties=(block_fifo_no_collision,),
+                            make=lambda **kw: BlockFIFOHarness(produce_init=1, **kw)
+                            ).run(tmp_path)
+    assert any("never_reads" in f for f in info.value.result.failed), \
+        info.value.result.failed
