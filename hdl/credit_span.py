@@ -41,7 +41,7 @@ the FIFO cannot take (never, by the count: ``tests/test_credit_span.py``, formal
 ``credit_span.credits``); ``fifo``.
 """
 
-from amaranth.hdl import Module, Signal, Value
+from amaranth.hdl import Module, Mux, Signal, Value
 from amaranth.lib import stream, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -79,7 +79,6 @@ class CreditedFIFO:
         ``take`` (an item that will be written) in and ``o``'s transfers out."""
         q = self.fifo
         pop = o.valid & o.ready
-        count_next = Signal.like(self.count, name="count_next")
         m.d.comb += [
             q.w_data.eq(w_data),
             q.w_en.eq(w_valid),
@@ -87,9 +86,21 @@ class CreditedFIFO:
             o.valid.eq(q.r_rdy),
             o.payload.eq(q.r_data),
             q.r_en.eq(o.ready),
-            count_next.eq(self.count + take - pop),
         ]
-        m.d.sync += [self.count.eq(count_next), self.credit.eq(count_next < self.credits)]
+        # The next count is count + take - pop. Its three values and their compares
+        # come from the count register alone, and take and pop only choose among them:
+        # take (the producer's valid through the credit) into one adder and a compare
+        # behind it was the lighting stage's limit once (7.64 ns at 0ed9e35, seed 3).
+        count = self.count
+        up, down = Signal.like(count, name="count_up"), Signal.like(count, name="count_down")
+        m.d.comb += [up.eq(count + 1), down.eq(count - 1)]
+        more, fewer = Signal(name="count_more"), Signal(name="count_fewer")
+        m.d.comb += [more.eq(take & ~pop), fewer.eq(pop & ~take)]
+        m.d.sync += [
+            count.eq(Mux(more, up, Mux(fewer, down, count))),
+            self.credit.eq(Mux(more, up < self.credits,
+                               Mux(fewer, down < self.credits, count < self.credits))),
+        ]
 
 
 class CreditSpan(wiring.Component):
