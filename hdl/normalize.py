@@ -66,8 +66,8 @@ class Normalizer(wiring.Component):
        11  Y = (c0 << D) - c1 dx, rounded to UQ0.18 by the shift; clamp (the scale
            products' operand)
        12  a_i * Y (and m1c * Y for the length)                        3 (+1) DSP
-       13  shift right by 17 + k - OF (keeps one rounding bit)
-       14  round half up on the magnitude, apply the sign
+       13  shift right by 17 + k - OF (keeps one rounding bit): its multiples of 8
+       14  the rest of the shift; round half up on the magnitude, apply the sign
 
     Latency 14 clocks at every width; throughput one result per clock when ``o`` is
     not stalled. Resources at the defaults: 7 multipliers (8 with the length): 3 x
@@ -215,17 +215,23 @@ def normalize_stages(m, pipe, v, p: NormalizeParams, *, prefix="norm",
     a10 = [delay(a, 9, f"a{ax}") for ax, a in zip(axes, a1, strict=True)]
     p12 = [pipe.mul(a, y_in, name=f"{prefix}_p{ax}12")
            for ax, a in zip(axes, a10, strict=True)]
-    # 13: u = floor(2 a Y / 2**(18+k-OF)) = (a Y) >> (17+k-OF); |u| <= 2**(OF+1) + 1;
-    # the shift amount is added up a clock ahead
+    # 13, 14: u = floor(2 a Y / 2**(18+k-OF)) = (a Y) >> (17+k-OF); |u| <= 2**(OF+1) + 1;
+    # the shift amount is added up a clock ahead. The shift by its multiples of 8 at
+    # 13, by the rest at 14 before the rounding: the whole shift in the clock after
+    # the multiplier's output register was the lighting stage's limit (seed 1 at
+    # d7b3536, 7.86 ns from the MULT18X18D, 6.35 of it routing).
     ks12 = reg(delay(k6, 5, "k") + (RSQRT_BITS - 1 - OF), "ks12")
     ub = OF + 3
-    u13 = [reg((pv >> ks12)[:ub], f"u{ax}13", unsigned(ub))
-           for ax, pv in zip(axes, p12, strict=True)]
+    uc13 = [reg((pv >> Cat(Const(0, 3), ks12[3:]))[:ub + 7], f"uc{ax}13", unsigned(ub + 7))
+            for ax, pv in zip(axes, p12, strict=True)]
+    kf13 = reg(ks12[:3], "kf13")
     # 14: +-(u + 1) >> 1: round half up of the magnitude, then the sign (symmetric);
     # ~u + 1 = -u gives (-u) >> 1 = -((u + 1) >> 1) from the same adder
     neg13 = [delay(n, 12, f"neg{ax}") for ax, n in zip(axes, neg1, strict=True)]
     u14 = []
-    for ax, u, neg in zip(axes, u13, neg13, strict=True):
+    for ax, uc, neg in zip(axes, uc13, neg13, strict=True):
+        u = Signal(unsigned(ub), name=f"{prefix}_u{ax}13")
+        m.d.comb += u.eq(uc >> kf13)
         us = Cat(u, Const(0, 1)).as_signed()
         sv = Mux(neg, ~us, us)
         u14.append(reg((sv + 1) >> 1, f"u{ax}14", signed(p.output_format.width)))
