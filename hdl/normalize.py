@@ -222,8 +222,13 @@ def normalize_stages(m, pipe, v, p: NormalizeParams, *, prefix="norm",
     # d7b3536, 7.86 ns from the MULT18X18D, 6.35 of it routing).
     ks12 = reg(delay(k6, 5, "k") + (RSQRT_BITS - 1 - OF), "ks12")
     ub = OF + 3
-    uc13 = [reg((pv >> Cat(Const(0, 3), ks12[3:]))[:ub + 7], f"uc{ax}13", unsigned(ub + 7))
-            for ax, pv in zip(axes, p12, strict=True)]
+    def shifted(value, amount, bits):  # value >> (amount's ``bits``), a mux per bit
+        for b in reversed(bits):
+            value = Mux(amount[b], value >> (1 << b), value)
+        return value
+
+    uc13 = [reg(shifted(pv, ks12, range(3, len(ks12)))[:ub + 7], f"uc{ax}13",
+                unsigned(ub + 7)) for ax, pv in zip(axes, p12, strict=True)]
     kf13 = reg(ks12[:3], "kf13")
     # 14: +-(u + 1) >> 1: round half up of the magnitude, then the sign (symmetric);
     # ~u + 1 = -u gives (-u) >> 1 = -((u + 1) >> 1) from the same adder
@@ -231,7 +236,7 @@ def normalize_stages(m, pipe, v, p: NormalizeParams, *, prefix="norm",
     u14 = []
     for ax, uc, neg in zip(axes, uc13, neg13, strict=True):
         u = Signal(unsigned(ub), name=f"{prefix}_u{ax}13")
-        m.d.comb += u.eq(uc >> kf13)
+        m.d.comb += u.eq(shifted(uc, kf13, range(3)))
         us = Cat(u, Const(0, 1)).as_signed()
         sv = Mux(neg, ~us, us)
         u14.append(reg((sv + 1) >> 1, f"u{ax}14", signed(p.output_format.width)))
