@@ -242,10 +242,11 @@ class Lighting(wiring.Component):
         3-16    L^, |L|, |L|^2 per channel (normaliser with length)      8 / channel:
                 |L_i| chosen by registered signs into the squares' registers at 3
         17-20   L^.N^, L^.R^ (phase 1) or L^.S (phase 0)                 6 / channel
-        17-20   k1|L|, k2|L|^2 (shift, saturate), q = k0 + T1 + T2      2 / channel
-        21      diff, q, c (the DirectPhong x before rounding); 22: x, n, spot cone
+        17-21   k1|L|, k2|L|^2 (shift in two clocks, saturate),         2 / channel
+                T1 + T2; 22: q = k0 + T1 + T2 saturated
+        21      diff, c (the DirectPhong x before rounding); 22: x, n, spot cone
         23-35   x^n (DirectPhong): spec or spot factor                   4 / channel
-        22-24   q normalised to 24 bits
+        23, 24  q normalised to 24 bits
         25-30   1/Q (reciprocal divider)                                 1 / channel
         31-33   att = 1/q in UQ4.14 (1.0 for directional lights)
         36-38   f = att * spot (spot factor register of phase 0)         1 / channel
