@@ -17,7 +17,39 @@ from amaranth.sim import Simulator
 from model.pipeline import StallPipelineModel
 from tb.payload import pack, take, unpack
 
-__all__ = ["CycleCheckResult", "run_cycle_check"]
+__all__ = ["CycleCheckResult", "StreamEnds", "run_cycle_check"]
+
+
+class StreamEnds:
+    """The per-clock checks of a stream test at a unit's two ends (``dut.i``, ``dut.o``),
+    for a testbench that drives them at random. :meth:`ready` sets ``o.ready`` and
+    returns ``i.ready``, asserting that ``i.ready`` does not follow ``o.ready`` in the
+    same clock (a ready path cut by a register); :meth:`receive` asserts the stream rule
+    on ``o`` (valid and payload held since a stall at the last edge) and collects the
+    payloads ``o`` transfers in ``got``."""
+
+    def __init__(self, dut):
+        self.dut = dut
+        self.got: list[int] = []
+        self._held: int | None = None  # the payload stalled at the last edge
+
+    def ready(self, ctx, ready: bool, message: str) -> bool:
+        i, o = self.dut.i, self.dut.o
+        ctx.set(o.ready, 0)
+        r0 = ctx.get(i.ready)
+        ctx.set(o.ready, 1)
+        assert ctx.get(i.ready) == r0, message
+        ctx.set(o.ready, ready)
+        return bool(r0)
+
+    def receive(self, ctx, ready: bool, message: str) -> None:
+        """After :meth:`ready` in the same clock, before the tick."""
+        valid, payload = ctx.get(self.dut.o.valid), ctx.get(self.dut.o.payload)
+        if self._held is not None:
+            assert valid and payload == self._held, message
+        if valid and ready:
+            self.got.append(payload)
+        self._held = payload if valid and not ready else None
 
 
 @dataclass

@@ -7,6 +7,7 @@ from amaranth.hdl import unsigned
 from amaranth.sim import Simulator
 
 from hdl.credit_span import CreditSpan, credits_for
+from tb.amaranth_sim import StreamEnds
 from tb.formal_stages import CreditSpanHarness
 
 
@@ -18,8 +19,9 @@ def _run(latency, credits, p_valid, p_ready, n, seed, *, fifo_depth=None, p_go=1
     dut = CreditSpanHarness(latency, credits, fifo_depth=fifo_depth)
     span = dut.span
     rng = np.random.default_rng(seed)
-    sent, got, clocks, overflows = [], [], [0], [0]
-    held = {"valid": False, "payload": None}
+    sent, clocks, overflows = [], [0], [0]
+    ends = StreamEnds(dut)
+    got = ends.got
     line = [0] * latency  # the valid bits in the delay line, oldest last
 
     async def bench(ctx):
@@ -31,22 +33,13 @@ def _run(latency, credits, p_valid, p_ready, n, seed, *, fifo_depth=None, p_go=1
             ctx.set(dut.go, go)
             ctx.set(dut.i.valid, send)
             ctx.set(dut.i.payload, k if send else 0xFFFF)
-            ctx.set(dut.o.ready, 0)
-            r0 = ctx.get(dut.i.ready)
-            ctx.set(dut.o.ready, 1)
-            assert ctx.get(dut.i.ready) == r0, "entry.ready follows exit.ready"
+            r0 = ends.ready(ctx, ready, "entry.ready follows exit.ready")
             assert ctx.get(dut.in_line) == sum(line)
-            ctx.set(dut.o.ready, ready)
-            valid, payload = ctx.get(dut.o.valid), ctx.get(dut.o.payload)
-            if held["valid"]:
-                assert valid and payload == held["payload"], "stream rule broken on exit"
+            ends.receive(ctx, ready, "stream rule broken on exit")
             assert ctx.get(span.count) <= credits
             overflows[0] += bool(ctx.get(span.overflow)
                                  or ctx.get(span.count) != sum(line) + ctx.get(span.fifo.level))
-            if valid and ready:
-                got.append(payload)
-            held.update(valid=bool(valid and not ready), payload=payload)
-            taken = send and bool(ctx.get(dut.i.ready))
+            taken = send and r0
             if taken:
                 sent.append(k)
                 k += 1

@@ -6,14 +6,16 @@ from amaranth.hdl import unsigned
 from amaranth.sim import Simulator
 
 from hdl.skid import SkidBuffer
+from tb.amaranth_sim import StreamEnds
 
 
 def _run(p_valid, p_ready, n, seed):
     """Random valid and ready; returns (received payloads, clocks, checks made)."""
     dut = SkidBuffer(unsigned(16))
     rng = np.random.default_rng(seed)
-    sent, got, clocks = [], [], [0]
-    held = {"valid": False, "payload": None}
+    sent, clocks = [], [0]
+    ends = StreamEnds(dut)
+    got = ends.got
 
     async def bench(ctx):
         k = 0
@@ -23,17 +25,8 @@ def _run(p_valid, p_ready, n, seed):
             ctx.set(dut.i.valid, send)
             ctx.set(dut.i.payload, k if send else 0xFFFF)
             # i.ready is a register: o.ready in this clock does not change it
-            ctx.set(dut.o.ready, 0)
-            r0 = ctx.get(dut.i.ready)
-            ctx.set(dut.o.ready, 1)
-            assert ctx.get(dut.i.ready) == r0, "i.ready follows o.ready in the same clock"
-            ctx.set(dut.o.ready, ready)
-            valid, payload = ctx.get(dut.o.valid), ctx.get(dut.o.payload)
-            if held["valid"]:  # stalled at the last edge: valid and payload held
-                assert valid and payload == held["payload"], "stream rule broken"
-            if valid and ready:
-                got.append(payload)
-            held.update(valid=bool(valid and not ready), payload=payload)
+            r0 = ends.ready(ctx, ready, "i.ready follows o.ready in the same clock")
+            ends.receive(ctx, ready, "stream rule broken")
             if send and r0:
                 sent.append(k)
                 k += 1
