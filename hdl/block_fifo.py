@@ -17,8 +17,8 @@ That is safe because this FIFO never reads the word it writes: it writes at ``pr
 only while not full and reads at ``consume`` only while not empty, and the two pointers
 are equal only when it is empty or full. ``block_fifo.no_collision`` (``python -m
 tb.formal``) proves it by induction for any traffic, on the attributes ``produce``,
-``consume`` and ``inner_level`` (the memory's words; the output register holds one more
-while ``r_rdy``). ``tests/test_block_fifo.py`` checks the FIFO against
+``consume``, ``write``, ``read`` and ``inner_level`` (the memory's words; the output
+register holds one more while ``r_rdy``). ``tests/test_block_fifo.py`` checks the FIFO against
 ``SyncFIFOBuffered`` in Amaranth's simulator (every output, every clock, random traffic)
 and the synthesized netlist under Icarus against this class, the DP16KD model's
 collision check armed.
@@ -49,14 +49,17 @@ class BlockFIFO(fifo.SyncFIFOBuffered):
         self.inner_level = Signal(range(words + 1), name="inner_level")
         self.produce = Signal(range(words), name="produce")
         self.consume = Signal(range(words), name="consume")
+        self.write = Signal(name="write")  # a word into the memory at produce
+        self.read = Signal(name="read")  # a word out of it at consume
 
     def elaborate(self, platform):
         m = Module()
         words = self.depth - 1
         inner_level, produce, consume = self.inner_level, self.produce, self.consume
-        write = self.w_rdy & self.w_en
+        write, read = self.write, self.read
         # a word moves from the memory into the output register when that is free
-        read = (inner_level != 0) & (~self.r_rdy | self.r_en)
+        m.d.comb += [write.eq(self.w_rdy & self.w_en),
+                     read.eq((inner_level != 0) & (~self.r_rdy | self.r_en))]
         m.d.comb += [self.w_rdy.eq(inner_level != words), self.level.eq(inner_level + self.r_rdy),
                      self.w_level.eq(self.level), self.r_level.eq(self.level)]
 

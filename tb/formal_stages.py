@@ -891,11 +891,6 @@ class BlockFIFOHarness(wiring.Component):
         return m
 
 
-def _block_fifo_moves(f):
-    """(write, read): a word written into ``BlockFIFO`` ``f``'s memory, a word read from it."""
-    return f.w_rdy & f.w_en, (f.inner_level != 0) & (~f.r_rdy | f.r_en)
-
-
 def block_fifo_pointers(b: Bench) -> None:
     """``BlockFIFO``'s pointer invariant: the write pointer is the read pointer plus the
     memory's words (modulo its size). It makes :func:`block_fifo_no_collision` inductive."""
@@ -913,10 +908,9 @@ def block_fifo_no_collision(b: Bench) -> None:
     it writes in the same clock (so a DP16KD, which promises nothing then, needs no
     collision logic)."""
     f = b.dut.fifo
-    write, read = _block_fifo_moves(f)
-    b.check(~(write & read & (f.produce == f.consume)),
+    b.check(~(f.write & f.read & (f.produce == f.consume)),
             "block fifo: never reads the word it writes")
-    b.cover(write & read & (f.inner_level == f.depth - 2),
+    b.cover(f.write & f.read & (f.inner_level == f.depth - 2),
             "block fifo: a write and a read with one word free")
     b.cover(~f.w_rdy, "block fifo: full")
 
