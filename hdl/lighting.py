@@ -244,7 +244,8 @@ class Lighting(wiring.Component):
         17-20   L^.N^, L^.R^ (phase 1) or L^.S (phase 0)                 6 / channel
         17-21   k1|L|, k2|L|^2 (shift in two clocks, saturate),         2 / channel
                 T1 + T2; 22: q = k0 + T1 + T2 saturated
-        21      diff, c (the DirectPhong x before rounding); 22: x, n, spot cone
+        21      c (the DirectPhong x before rounding), N.L's hi and nonzero bit;
+                22: x, n, spot cone, diff
         23-35   x^n (DirectPhong): spec or spot factor                   4 / channel
         23, 24  q normalised to 24 bits
         25-30   1/Q (reciprocal divider)                                 1 / channel
@@ -389,17 +390,24 @@ class Lighting(wiring.Component):
         round1 = Signal(range(p.max_rounds), name="round1")
         # last1 = (round1 == rounds_m1) at every clock, a register from both's next
         # values: the compare before the input's load enable (pay1, some 150 bits) was
-        # the stage's limit
+        # the stage's limit. repeat (stage 1 holds a pixel with rounds to go) =
+        # valid[0] & ~last1 at every clock, a register too, from the same next values:
+        # as a gate of the two it stood between valid[0] and its own next value, 3 LUT4
+        # and 6.5 ns of routing through i.ready and pay1's load enable (9eee0de, seed 2)
         last1 = Signal(init=1, name="last1")
-        repeat = pipe.valid[0] & ~last1
+        repeat = Signal(name="repeat")
         m.d.comb += [self.i.ready.eq(pipe.credit & ~repeat & settled),
                      pi.valid.eq(repeat | (self.i.valid & self.i.ready)),
                      pipe.take.eq(self.i.valid & self.i.ready)]
         # the round stage 1 holds from the next clock on; the channels register its
         # slot at the same edge as round1 (a pixel enters stage 1 with round 0)
         round_next = Signal(range(p.max_rounds), name="round_next")
-        m.d.comb += round_next.eq(Mux(repeat, round1 + 1, 0))
-        m.d.sync += [round1.eq(round_next), last1.eq(round_next == rounds_m1_next)]
+        last1_next = Signal(name="last1_next")
+        m.d.comb += [round_next.eq(Mux(repeat, round1 + 1, 0)),
+                     last1_next.eq(round_next == rounds_m1_next)]
+        m.d.sync += [round1.eq(round_next), last1.eq(last1_next),
+                     repeat.eq(pi.valid & ~last1_next)]
+        self._repeat = repeat  # for a formal bench: repeat == valid[0] & ~last1
         # round1 + 1, for the channels' slot of a further round
         round1_plus1 = Signal(range(p.max_rounds + 1), name="round1_plus1")
         m.d.sync += round1_plus1.eq(round_next + 1)
@@ -614,8 +622,8 @@ class Lighting(wiring.Component):
         tc21 = reg(t20[1][0], name=f"{pre}_tc21")
         sat21 = pipe.delay(reg(sat19[0] | sat19[1], name=f"{pre}_sat20"), 1,
                            name=f"{pre}_sat21")
-        # ---- 21: diff, and c for the DirectPhong operand and the cone compare; 22:
-        # those two (each a carry chain behind c's), and q
+        # ---- 21: c for the DirectPhong operand and the cone compare; 22: those two
+        # (each a carry chain behind c's), diff and q
         # Every use of a dot d (c = -dS or dR, dN) reads only hi = d >> (V - 1) and
         # whether d is 0: round(d / 2**V) = (hi + 1) >> 1, and the cone threshold
         # cos_cutoff 2**(2V - 15) is a multiple of 2**(V - 1). So c is negated at hi's width,
@@ -648,9 +656,14 @@ class Lighting(wiring.Component):
         n22 = reg(n21, name=f"{pre}_n22")
         cone22 = reg((chi >> (V + 1 - COS.frac)) >= field(21, "spot_cos_cutoff"),
                      name=f"{pre}_cone22")
-        dval, dpos = unit(dn20 >> (V - 1), dn20.any(), "d")
-        diff21 = reg(dval, name=f"{pre}_diff21", shape=unsigned(V + 1))
-        dpos21 = reg(dpos, name=f"{pre}_dpos21")
+        # the N.L dot's hi and nonzero test registered first, diff at 22: the 2V + 6-bit
+        # OR and the clamp in the clock after the sum were the stage's limit (9eee0de,
+        # seed 1: dn20 to diff21, 6.94 ns)
+        dhi21 = reg(dn20 >> (V - 1), name=f"{pre}_dhi21", shape=signed(hw))
+        nzd21 = reg(dn20.any(), name=f"{pre}_nzd21")
+        dval, dpos = unit(dhi21, nzd21, "d")
+        diff22 = reg(dval, name=f"{pre}_diff22", shape=unsigned(V + 1))
+        dpos22 = reg(dpos, name=f"{pre}_dpos22")
         qsum = Signal(unsigned(tw + 2), name=f"{pre}_qsum21")
         m.d.comb += qsum.eq(field(21, "k0") + t21 + tc21)
         qsat, _ = saturate(m, qsum, Q_FORMAT, f"{pre}_qsat21")
@@ -700,10 +713,10 @@ class Lighting(wiring.Component):
         f37 = pipe.mul(att35, spot35, name=f"{pre}_f37")
         f38 = reg(Mux(live37, round_shift(f37, 15), 0), name=f"{pre}_f38",
                   shape=unsigned(ATT.width))
-        spec36 = reg(Mux(pipe.delay(dpos21, 14, name=f"{pre}_dpos"), y35, 0),
+        spec36 = reg(Mux(pipe.delay(dpos22, 13, name=f"{pre}_dpos"), y35, 0),
                      name=f"{pre}_spec36")
         spec38 = pipe.delay(spec36, 2, name=f"{pre}_spec")
-        diff38 = pipe.ram_delay(diff21, 17, name=f"{pre}_diff38")
+        diff38 = pipe.ram_delay(diff22, 16, name=f"{pre}_diff38")
         # ---- 39-41: f diff, f spec (UQ4.14), f * light ambient (UQ.20): products, then
         # rounded
         sh = ATT.frac + COLOR.frac - ACC_FRAC

@@ -669,15 +669,16 @@ def rasterizer_x_range(b: Bench) -> None:
 # --------------------------------------------------------------------- lighting
 
 class LightingCredits(wiring.Component):
-    """The lighting stage with its ports and six more outputs from inside it, for the
+    """The lighting stage with its ports and seven more outputs from inside it, for the
     credit rule (``hdl/lighting.py``, "Flow"): ``count``, the pipeline's count of pixels
     taken and not yet out; ``pending``, the pixels in the pipeline that have a result
     to write (stage 1's pixel, the last rounds of stages 2-46, every valid item of
     47-52: only last rounds pass the accumulators); ``level``, the output FIFO's words;
     ``overflow``, a write the FIFO refused; ``credit``, the register ``i.ready`` is
-    formed from; and ``exit_valid``, the last stage's valid bit. The pipeline is built
-    when the unit elaborates, so this wrapper elaborates it itself and reads it
-    (``inner._pipe``, ``inner._last``)."""
+    formed from; ``exit_valid``, the last stage's valid bit; and ``repeat_rule``, that
+    the register ``repeat`` is stage 1's valid bit and not its last round. The pipeline
+    is built when the unit elaborates, so this wrapper elaborates it itself and reads it
+    (``inner._pipe``, ``inner._last``, ``inner._repeat``)."""
 
     def __init__(self, inner):
         self.inner, self.params, self.latency = inner, inner.params, inner.latency
@@ -685,7 +686,8 @@ class LightingCredits(wiring.Component):
         credits = range(OUTPUT_CREDITS + 1)
         members.update(count=wiring.Out(credits), pending=wiring.Out(credits),
                        level=wiring.Out(range(OUTPUT_CREDITS + 2)), overflow=wiring.Out(1),
-                       exit_valid=wiring.Out(1), credit=wiring.Out(1))
+                       exit_valid=wiring.Out(1), credit=wiring.Out(1),
+                       repeat_rule=wiring.Out(1))
         super().__init__(members)
 
     def elaborate(self, platform):
@@ -709,22 +711,26 @@ class LightingCredits(wiring.Component):
                  *(v[s - 1] for s in range(47, self.latency + 1))]
         m.d.comb += [self.count.eq(pipe.count), self.pending.eq(sum(terms)),
                      self.level.eq(pipe.out_fifo.level), self.overflow.eq(pipe.overflow),
-                     self.exit_valid.eq(v[-1]), self.credit.eq(pipe.credit)]
+                     self.exit_valid.eq(v[-1]), self.credit.eq(pipe.credit),
+                     self.repeat_rule.eq(self.inner._repeat == (v[0] & ~last[0]))]
         return m
 
 
 def lighting_credits(b: Bench) -> None:
     """The credit rule's invariant: the count is the pixels in the pipeline that have a
     result to write plus the words in the output FIFO, and the FIFO never refuses a
-    write (a pixel is taken only while the count is below its words). By 1-induction:
-    at every clock, unbounded (a full FIFO is 63 pixels and some 120 clocks deep,
-    beyond a BMC of the stage)."""
+    write (a pixel is taken only while the count is below its words); and the register
+    ``repeat`` that ``i.ready`` is formed from agrees with the valid bit and round it
+    stands for (the induction needs it: a free ``repeat`` would issue rounds of no
+    pixel). By 1-induction: at every clock, unbounded (a full FIFO is 63 pixels and
+    some 120 clocks deep, beyond a BMC of the stage)."""
     dut = b.dut
     b.check(dut.count == dut.pending + dut.level,
             "lighting: the count is the pixels in the pipeline plus the FIFO's words")
     b.check(~dut.overflow, "lighting: the output FIFO never refuses a write")
     b.check(dut.credit == (dut.count < OUTPUT_CREDITS),
             "lighting: the credit register is the count's compare")
+    b.check(dut.repeat_rule, "lighting: repeat is stage 1's valid bit and not its last round")
 
 
 def _lighting_rounds(b: Bench, dut) -> Signal:
