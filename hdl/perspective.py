@@ -9,7 +9,7 @@ from amaranth.lib.wiring import In, Out
 
 from hdl.formats import round_shift_parts, saturate, shape_of
 from hdl.pipeline import StallPipeline
-from hdl.reciprocal import RECIPROCAL_LATENCY, leading_zeros, reciprocal_stages
+from hdl.reciprocal import RECIPROCAL_LATENCY, coarse_shift, leading_zeros, reciprocal_stages
 from model.formats import PLANE_FRAG_BITS, Fixed
 from model.perspective import AQ_BITS, ATTR_PLANES, OUTPUT_FIELDS, PerspectiveParams
 from model.rasterizer import PLANE_ATTRIBUTE, PLANE_FORMAT
@@ -26,8 +26,9 @@ AQ_FORMAT = Fixed(AQ_BITS, 0, True)
 #: Clocks from a rasterizer fragment to its WC fragment.
 PERSPECTIVE_LATENCY = 13
 
-#: The normalising shift's low lz bits, applied a clock after the others (stage 3).
-SPLIT_SHIFT_BITS = 2
+#: The normalising shift's low lz bits, its count within an 8-bit group, applied a clock
+#: after the multiples of 8 (stage 3).
+SPLIT_SHIFT_BITS = 3
 
 
 def _delay_group(pipe, values: dict, cycles: int, name: str) -> dict:
@@ -81,9 +82,10 @@ class Perspective(wiring.Component):
     Pipeline (widths at the defaults, M = F - 1 = 31; per plane, one register chain
     carries the homogeneous or the linear value, as the state says)::
 
-        0  Qc = max(q, 0) (31 unsigned), lz = leading zeros (0..31), comb.
-        1  homogeneous planes clamped to [-Qc, Qc] (32 signed)
-        2  Qn = Qc << lz; Qr = Qn[7:31] (24 unsigned); plane << (lz & ~3)
+        0  Qc = max(q, 0) (31 unsigned), g = its leading all-zero 8-bit groups, comb.
+        1  Qc << 8 g; homogeneous planes clamped to [-Qc, Qc] (32 signed)
+        2  lz = 8 g + the leading zeros of (Qc << 8 g)'s top 7 bits (0..31);
+           Qn = Qc << lz; Qr = Qn[7:31] (24 unsigned); plane << 8 g
         3  AQn = plane << lz (32 signed, no overflow: |AQn| <= Qn < 2**31); the
            rounding's kept bits and carry of the mode's value (below)
       4, 5 homogeneous: aqn = round_shift(AQn, 14) saturated to 18 signed; linear: the
@@ -98,10 +100,11 @@ class Perspective(wiring.Component):
 
     Latency 13 clocks; throughput one fragment per clock when ``o`` is not stalled.
     Resources at the defaults: 17 18x18 multipliers plus the divider's 14x14, the
-    divider's 512 x 36-bit ROM (19,456 bits), one 31-bit leading-zero counter, 18
-    barrel shifters (q and the 17 planes, 32 bits by 0..31), 8,037 flip-flops (Yosys
-    ``stat`` after ``proc; opt``, the products' registers counted as in the
-    behavioural twins). Timing: see README "Synthesis and timing" (``stage_perspective``).
+    divider's 512 x 36-bit ROM (19,456 bits), one leading-zero count (of 4 groups of 8
+    bits, then within the top group), 18 barrel shifters (q and the 17 planes, 32 bits
+    by 0..31), 8,037 flip-flops at f3a033a (Yosys ``stat`` after ``proc; opt``, the
+    products' registers counted as in the behavioural twins). Timing: see README
+    "Synthesis and timing" (``stage_perspective``).
     """
 
     latency = PERSPECTIVE_LATENCY
@@ -132,16 +135,32 @@ class Perspective(wiring.Component):
         pipe = StallPipeline(m, self.i, self.o, self.latency, platform=platform)
         ip = self.i.payload
 
-        # 0: q's magnitude (q <= 0 is "no reciprocal") and its leading zeros
+        # 0: q's magnitude (q <= 0 is "no reciprocal"), g = the count of its leading
+        # all-zero groups of 8 bits (from the top; the last may be shorter), and the
+        # magnitude shifted left by 8 g. The whole leading-zero count (a 31-bit priority
+        # encoder) before the planes' copies of it was the stage's limit (ad59510, seed 3:
+        # 7 LUT4, 6.58 ns); g is an OR per group and a 4-way priority.
+        group = 1 << SPLIT_SHIFT_BITS
         qc0 = Signal(unsigned(M), name="qc0")
         qneg0, qpos0 = ip.q[-1], ip.q[:M]
         m.d.comb += qc0.eq(Mux(qneg0, 0, qpos0))
-        lz0 = leading_zeros(m, qc0, name="lz0")
-        qc1, lz1 = pipe.reg(qc0, name="qc1"), pipe.reg(lz0, name="lz1")
+        tops = range(M, 0, -group)
+        g0 = Signal(range(len(tops)), name="g0")
+        m.d.comb += g0.eq(len(tops) - 1)
+        for k in reversed(range(len(tops))):  # later assignments win: the highest group
+            with m.If(qc0[max(tops[k] - group, 0):tops[k]].any()):
+                m.d.comb += g0.eq(k)
+        qcc1 = pipe.reg(coarse_shift(m, qc0, name="qcc0"), name="qcc1")
         zero1 = pipe.reg(qc0 == 0, name="zero1")
+        # 1: lz = 8 g + fine: the leading one of Qc << 8 g is in its top 8 bits (or Qc =
+        # 0), so fine is the leading zeros of its top 7 (7 when only the 8th is set).
+        # (For Qc = 0, lz = 8 (groups - 1) + 7, which is not M at every width; no result
+        # depends on lz then: Qn = 0, and every homogeneous plane is clamped to 0.)
+        fine1 = leading_zeros(m, qcc1[M - group + 1:], name="fine1")
+        assert len(fine1) == SPLIT_SHIFT_BITS
         # 2: Qn = Qc << lz (< 2**M); the divider takes its top Wr bits
         qn2 = Signal(unsigned(M), name="qn2_comb")
-        m.d.comb += qn2.eq((qc1 << lz1)[:M])
+        m.d.comb += qn2.eq((qcc1 << fine1)[:M])
         qr2 = pipe.reg(qn2[M - Wr:], name="qr2")
         # 3..8: 1/Qr ~= mant 2**-(Fr + shift)
         # (Qr has its top bit set, or is 0: the divider need not normalise it again)
@@ -157,9 +176,9 @@ class Perspective(wiring.Component):
         # and those below it are one sticky bit: the OR of the plane's bits
         # [0, drop - 1 - lz), under a mask shared by every plane (the OR at stage 3).
         drop = M - (AQ_BITS - 1)
-        low_mask1 = Signal(drop - 1, name="low_mask1")
-        m.d.comb += low_mask1.eq(((1 << (drop - 1)) - 1) >> lz1)
-        low_mask2 = pipe.reg(low_mask1, name="low_mask2")
+        low_maskc1 = pipe.reg(((1 << (drop - 1)) - 1) >> (g0 * group), name="low_maskc1",
+                              shape=unsigned(drop - 1))
+        low_mask2 = pipe.reg(low_maskc1 >> fine1, name="low_mask2", shape=unsigned(drop - 1))
 
         # stages 1-3, per plane
         hom = {pl: self.state[PLANE_ATTRIBUTE[pl]] for pl in ATTR_PLANES}
@@ -180,22 +199,22 @@ class Perspective(wiring.Component):
             pre1 = pipe.reg(hom[pl] & (hi | lo), name=f"{pl}_pre1")
             # 2, 3: homogeneous: the same shift as q; |AQn| <= Qn < 2**M fits F bits
             # signed. Its bits [drop - 1, F) by a shifter of the largest step first (each
-            # step then needs fewer of its input bits), over two clocks (one clock of
-            # five mux levels behind one lz register's fanout to 17 shifters was the
-            # stage's limit). The bits below as the sticky bit.
-            # Each plane has its own copy of lz, 0 for a linear plane (which then passes
-            # unshifted to stage 3): no one register drives all 17 shifters.
-            lz_pl1 = pipe.reg(Mux(hom[pl], lz0, 0), name=f"{pl}_lz1")
+            # step then needs fewer of its input bits), over two clocks: by 8 g at 2, by
+            # fine at 3 (one clock of five mux levels behind one lz register's fanout to
+            # 17 shifters was the stage's limit). The bits below as the sticky bit.
+            # Each plane has its own copies of g and fine, 0 for a linear plane (which
+            # then passes unshifted to stage 3): no one register drives all 17 shifters.
+            g_pl1 = pipe.reg(Mux(hom[pl], g0, 0), name=f"{pl}_g1")
             shifted = v1
-            for b in reversed(range(SPLIT_SHIFT_BITS, len(lz_pl1))):
-                shifted = Mux(lz_pl1[b], shifted << (1 << b), shifted)[:F]
+            for b in reversed(range(len(g_pl1))):
+                shifted = Mux(g_pl1[b], shifted << (group << b), shifted)[:F]
             v2 = pipe.reg(shifted, name=f"{pl}_v2", shape=signed(F))
             low2 = pipe.reg(v1[:drop - 1], name=f"{pl}_low2")  # the sticky bit's, at 3
             pre2 = pipe.reg(pre1, name=f"{pl}_pre2")
-            lz_pl2 = pipe.reg(lz_pl1[:SPLIT_SHIFT_BITS], name=f"{pl}_lz2")
+            fine_pl2 = pipe.reg(Mux(hom[pl], fine1, 0), name=f"{pl}_fine2")
             shifted = v2
             for b in reversed(range(SPLIT_SHIFT_BITS)):
-                shifted = Mux(lz_pl2[b], shifted << (1 << b), shifted)[:F]
+                shifted = Mux(fine_pl2[b], shifted << (1 << b), shifted)[:F]
             sticky = (low2 & low_mask2).any()
             aqn = Cat(sticky, Const(0, drop - 2), shifted[drop - 1:F]).as_signed()
             # 3: the rounding's two halves (``round_shift_parts``), the mode's chosen
