@@ -408,9 +408,9 @@ class Lighting(wiring.Component):
         m.d.sync += [round1.eq(round_next), last1.eq(last1_next),
                      repeat.eq(pi.valid & ~last1_next)]
         self._repeat = repeat  # for a formal bench: repeat == valid[0] & ~last1
-        # round1 + 1, for the channels' slot of a further round
-        round1_plus1 = Signal(range(p.max_rounds + 1), name="round1_plus1")
-        m.d.sync += round1_plus1.eq(round_next + 1)
+        # round1 + 2, for the channels' slot of a further round a clock ahead
+        round1_plus2 = Signal(range(p.max_rounds + 2), name="round1_plus2")
+        m.d.sync += round1_plus2.eq(round_next + 2)
         with m.If(~repeat):
             m.d.sync += pay1.eq(self.i.payload)
         first = carry(round1 == 0, 1, "first")
@@ -430,7 +430,7 @@ class Lighting(wiring.Component):
 
         sums = {key: [[] for _ in range(3)] for key in "ADS"}  # stage 44 terms
         for c in range(C):
-            self._channel(m, pipe, c, slots[c], repeat, round1_plus1, pay1, mat, nh16, rh16, sums,
+            self._channel(m, pipe, c, slots[c], repeat, round1_plus2, pay1, mat, nh16, rh16, sums,
                           carry)
 
         # ---- 45: sum over the channels (< C 2**25 <= 2**28); beside it the reflectance
@@ -498,7 +498,7 @@ class Lighting(wiring.Component):
                 m.d.comb += pipe.out[name].eq(out)
         return m
 
-    def _channel(self, m, pipe, c, chan, repeat, round1_plus1, pay1, mat, nh16, rh16, sums,
+    def _channel(self, m, pipe, c, chan, repeat, round1_plus2, pay1, mat, nh16, rh16, sums,
                  carry):
         """Channel ``c``: its slot at stage 1, then everything up to the stage-44 terms."""
         p = self.params
@@ -507,11 +507,16 @@ class Lighting(wiring.Component):
         pre = f"ch{c}"
         lights, mats = self.lights, self.materials
         # ---- 1: this round's slot (t, the spot phase, whether any), registered with the
-        # round: the active position whose rank is the round. Both candidates come from
-        # registers and ``repeat`` only chooses: a further round's slot by the ranks'
-        # compares with round1 + 1 (a register), a new pixel's (round 0) a register of
-        # the schedule. (With the compares after repeat's choice of the next round, 6
-        # LUTs from valid[0], 8.92 ns, it was seed 1's limit at e77d480.)
+        # round: the active position whose rank is the round. Both candidates are
+        # registers and ``repeat`` only chooses: a new pixel's (round 0) a register of
+        # the schedule; a further round's, round1 + 1, the register ``rep`` of the
+        # clock before, which chose in its turn between the ranks' compares with
+        # round1 + 2 (the round after a further round) and a register of the schedule
+        # (round 1, after a new pixel). (With the compares after repeat's choice of the
+        # next round, 6 LUTs from valid[0], 8.92 ns, it was seed 1's limit at e77d480;
+        # with the compares with round1 + 1 in the same clock, 6 and 7 LUTs from
+        # round1 + 1 to the slot's copies, 7.68 and 7.37 ns, seeds 2 and 3 at c6c92b8.)
+        # The schedule's registers hold still while a pixel is in the stage.
         t1 = Signal(range(p.lights_per_channel), name=f"{pre}_t1", attrs={"keep": 1})
         tw = len(t1)
         slot_shape = data.StructLayout({"t": unsigned(tw), "spot_phase": 1, "hit": 1})
@@ -524,9 +529,12 @@ class Lighting(wiring.Component):
                        Cat(*(h for h, _, _ in hits)).any())
 
         first_slot = Signal(slot_shape, name=f"{pre}_round0_slot")
-        m.d.sync += first_slot.eq(slot_of(0))
+        second_slot = Signal(slot_shape, name=f"{pre}_round1_slot")
+        m.d.sync += [first_slot.eq(slot_of(0)), second_slot.eq(slot_of(1))]
+        rep = Signal(slot_shape, name=f"{pre}_slot_rep")  # slot_of(round1 + 1)
+        m.d.sync += rep.eq(Mux(repeat, slot_of(round1_plus2), second_slot))
         slot = Signal(slot_shape, name=f"{pre}_slot_next")
-        m.d.comb += slot.eq(Mux(repeat, slot_of(round1_plus1), first_slot))
+        m.d.comb += slot.eq(Mux(repeat, rep, first_slot))
         hit_any = Signal(name=f"{pre}_slot1")
         sp1 = Signal(name=f"{pre}_sp1")  # the spot phase (phase 0) of a spot light
         m.d.sync += [hit_any.eq(slot.hit), t1.eq(slot.t), sp1.eq(slot.spot_phase)]
