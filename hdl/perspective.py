@@ -83,19 +83,22 @@ class Perspective(wiring.Component):
     carries the homogeneous or the linear value, as the state says)::
 
         0  Qc = max(q, 0) (31 unsigned), g = its leading all-zero 8-bit groups, comb.
-        1  Qc << 8 g; homogeneous planes clamped to [-Qc, Qc] (32 signed)
+        1  Qc << 8 g; each homogeneous plane's compares with +-Qc
         2  lz = 8 g + the leading zeros of (Qc << 8 g)'s top 7 bits (0..31);
-           Qn = Qc << lz; Qr = Qn[7:31] (24 unsigned); plane << 8 g
-        3  AQn = plane << lz (32 signed, no overflow: |AQn| <= Qn < 2**31); the
+           Qn = Qc << lz; Qr = Qn[7:31] (24 unsigned); homogeneous planes clamped to
+           [-Qc, Qc] (32 signed)
+        3  plane << 8 g
+        4  AQn = plane << lz (32 signed, no overflow: |AQn| <= Qn < 2**31); the
            rounding's kept bits and carry of the mode's value (below)
-      4, 5 homogeneous: aqn = round_shift(AQn, 14) saturated to 18 signed; linear: the
+      5, 6 homogeneous: aqn = round_shift(AQn, 14) saturated to 18 signed; linear: the
            result, round_shift(plane, 30 - (w - s)) saturated     | 3-8: reciprocal of
            (both wait to stage 8, 25 signed at most)             | Qr: mant UQ1.17,
      9, 10 aqn * mant: 18 signed x 18 unsigned -> 36 signed, a    | shift
            MULT18X18D with its input and output registers (``pipe.mul``); the flags
-           of stages 1-5 ORed
+           of stages 1-6 ORed
     11, 12 round_shift by 34 - (w - s) (one less if shift = 23): the kept bits and
-           the rounding carry, then their sum (``round_shift_parts``)
+           the rounding carry, then their sum (``round_shift_parts``) and whether it
+           saturates
        13  saturate; or the linear result; OR of all flags
 
     Latency 13 clocks; throughput one fragment per clock when ``o`` is not stalled.
@@ -166,82 +169,92 @@ class Perspective(wiring.Component):
         # (Qr has its top bit set, or is 0: the divider need not normalise it again)
         mant8, shift8, _ = reciprocal_stages(m, pipe, qr2, p.recip, prefix="recip",
                                              normalized=True)
-        wait = 2 + RECIPROCAL_LATENCY - 5  # the operand waits from stage 5 to stage 8
         low10 = pipe.delay(shift8 == Wr - 1, 2, name="low")  # shift is Wr or Wr - 1
         zero12 = pipe.delay(zero1, 11, name="zero")
 
-        # 2: of AQn = plane << lz, stage 4 rounds away the low `drop` bits: its result
+        # 4: of AQn = plane << lz, stage 5 rounds away the low `drop` bits: its result
         # depends on the bits below the half bit only through "are they all zero" (the
         # tie of a negative AQn). So only AQn's bits from the half bit up are shifted,
         # and those below it are one sticky bit: the OR of the plane's bits
-        # [0, drop - 1 - lz), under a mask shared by every plane (the OR at stage 3).
+        # [0, drop - 1 - lz), under a mask shared by every plane (the OR at stage 4).
         drop = M - (AQ_BITS - 1)
         low_maskc1 = pipe.reg(((1 << (drop - 1)) - 1) >> (g0 * group), name="low_maskc1",
                               shape=unsigned(drop - 1))
         low_mask2 = pipe.reg(low_maskc1 >> fine1, name="low_mask2", shape=unsigned(drop - 1))
+        low_mask3 = pipe.reg(low_mask2, name="low_mask3")
+        # the bounds +-Qc and the shift counts, each in one register that the planes'
+        # copies take (a copy a clock later, 0 for a linear plane)
+        qc1 = pipe.reg(qc0, name="qc1")
+        nqc1 = pipe.reg(-qc0, name="nqc1", shape=signed(M + 1))
+        g1 = pipe.reg(g0, name="g1")
+        fine2 = pipe.reg(fine1, name="fine2")
 
-        # stages 1-3, per plane
+        # stages 1-6, per plane
         hom = {pl: self.state[PLANE_ATTRIBUTE[pl]] for pl in ATTR_PLANES}
-        v5, flag5 = {}, {}
+        v6, flag6 = {}, {}
         for pl in ATTR_PLANES:
             fmt = PLANE_FORMAT[pl]
             aq = ip[pl]
-            # 1: homogeneous: clamp to [-Qc, Qc] (|V_norm| <= 1; -Qc is M+1 bits
+            # 1, 2: homogeneous: clamp to [-Qc, Qc] (|V_norm| <= 1; -Qc is M+1 bits
             # signed); linear: the plane as it is. One register chain serves both modes.
             # Each bound is the sign of one sum, not a compare behind a negation (two
             # carry chains in series), and compares with q itself, not behind q's sign
-            # mux: qc0 = 0 when q < 0.
-            hi = Mux(qneg0, aq > 0, (qpos0 - aq)[-1])
-            lo = Mux(qneg0, aq[-1], (aq + qpos0)[-1])
-            v0 = Signal(signed(F), name=f"{pl}_v0")
-            m.d.comb += v0.eq(Mux(hom[pl] & hi, qc0, Mux(hom[pl] & lo, -qc0, aq)))
-            v1 = pipe.reg(v0, name=f"{pl}_v1")
-            pre1 = pipe.reg(hom[pl] & (hi | lo), name=f"{pl}_pre1")
-            # 2, 3: homogeneous: the same shift as q; |AQn| <= Qn < 2**M fits F bits
+            # mux: qc0 = 0 when q < 0. The compares into registers at 1, the choice at 2
+            # (the compare, then the choice, in one clock was the stage's limit at
+            # 3a8bde2, seeds 1 and 3: 6.39 and 6.34 ns from q)
+            hi1 = pipe.reg(Mux(qneg0, aq > 0, (qpos0 - aq)[-1]), name=f"{pl}_hi1")
+            lo1 = pipe.reg(Mux(qneg0, aq[-1], (aq + qpos0)[-1]), name=f"{pl}_lo1")
+            aq1 = pipe.reg(aq, name=f"{pl}_aq1")
+            v2 = pipe.reg(Mux(hom[pl] & hi1, qc1, Mux(hom[pl] & lo1, nqc1, aq1)),
+                          name=f"{pl}_v2", shape=signed(F))
+            pre2 = pipe.reg(hom[pl] & (hi1 | lo1), name=f"{pl}_pre2")
+            # 3, 4: homogeneous: the same shift as q; |AQn| <= Qn < 2**M fits F bits
             # signed. Its bits [drop - 1, F) by a shifter of the largest step first (each
-            # step then needs fewer of its input bits), over two clocks: by 8 g at 2, by
-            # fine at 3 (one clock of five mux levels behind one lz register's fanout to
+            # step then needs fewer of its input bits), over two clocks: by 8 g at 3, by
+            # fine at 4 (one clock of five mux levels behind one lz register's fanout to
             # 17 shifters was the stage's limit). The bits below as the sticky bit.
             # Each plane has its own copies of g and fine, 0 for a linear plane (which
-            # then passes unshifted to stage 3): no one register drives all 17 shifters.
-            g_pl1 = pipe.reg(Mux(hom[pl], g0, 0), name=f"{pl}_g1")
-            shifted = v1
-            for b in reversed(range(len(g_pl1))):
-                shifted = Mux(g_pl1[b], shifted << (group << b), shifted)[:F]
-            v2 = pipe.reg(shifted, name=f"{pl}_v2", shape=signed(F))
-            low2 = pipe.reg(v1[:drop - 1], name=f"{pl}_low2")  # the sticky bit's, at 3
-            pre2 = pipe.reg(pre1, name=f"{pl}_pre2")
-            fine_pl2 = pipe.reg(Mux(hom[pl], fine1, 0), name=f"{pl}_fine2")
+            # then passes unshifted to stage 4): no one register drives all 17 shifters.
+            g_pl2 = pipe.reg(Mux(hom[pl], g1, 0), name=f"{pl}_g2")
             shifted = v2
+            for b in reversed(range(len(g_pl2))):
+                shifted = Mux(g_pl2[b], shifted << (group << b), shifted)[:F]
+            v3 = pipe.reg(shifted, name=f"{pl}_v3", shape=signed(F))
+            low3 = pipe.reg(v2[:drop - 1], name=f"{pl}_low3")  # the sticky bit's, at 4
+            pre3 = pipe.reg(pre2, name=f"{pl}_pre3")
+            fine_pl3 = pipe.reg(Mux(hom[pl], fine2, 0), name=f"{pl}_fine3")
+            shifted = v3
             for b in reversed(range(SPLIT_SHIFT_BITS)):
-                shifted = Mux(fine_pl2[b], shifted << (1 << b), shifted)[:F]
-            sticky = (low2 & low_mask2).any()
+                shifted = Mux(fine_pl3[b], shifted << (1 << b), shifted)[:F]
+            sticky = (low3 & low_mask3).any()
             aqn = Cat(sticky, Const(0, drop - 2), shifted[drop - 1:F]).as_signed()
-            # 3: the rounding's two halves (``round_shift_parts``), the mode's chosen
+            # 4: the rounding's two halves (``round_shift_parts``), the mode's chosen
             # here: homogeneous: round_shift(aqn, drop), whose bits below the half bit
             # are the sticky bit and zeros; linear: round_shift(plane, linear_shift)
             ls = p.linear_shift(pl)
-            lin_kept, lin_carry = (round_shift_parts(v2, ls) if ls
-                                   else (v2 << 1, Const(0, 1)))
-            kept3 = pipe.reg(Mux(hom[pl], aqn.shift_right(drop - 1), lin_kept),
-                             name=f"{pl}_kept3", shape=signed(F + 1))
-            carry3 = pipe.reg(Mux(hom[pl], ~aqn[-1] | aqn[0], lin_carry), name=f"{pl}_carry3")
-            pre3 = pipe.reg(pre2, name=f"{pl}_pre3")
-            # 4, 5: homogeneous: the 18-bit operand (only AQn ~ +2**M rounds up to
-            # +2**17); linear: the result, rounded once and saturated to the format: the
-            # rounding's sum (one carry chain from registers) at 4, the saturation
-            # (LUTs) at 5
-            r4 = pipe.reg((kept3 + carry3).shift_right(1), name=f"{pl}_r4", shape=signed(F))
+            lin_kept, lin_carry = (round_shift_parts(v3, ls) if ls
+                                   else (v3 << 1, Const(0, 1)))
+            kept4 = pipe.reg(Mux(hom[pl], aqn.shift_right(drop - 1), lin_kept),
+                             name=f"{pl}_kept4", shape=signed(F + 1))
+            carry4 = pipe.reg(Mux(hom[pl], ~aqn[-1] | aqn[0], lin_carry), name=f"{pl}_carry4")
             pre4 = pipe.reg(pre3, name=f"{pl}_pre4")
-            aqn5, _ = saturate(m, r4, AQ_FORMAT, f"{pl}_aqn4")
-            lin_v, lin_over = saturate(m, r4, fmt, f"{pl}_lin4")
-            v5[pl] = pipe.reg(Mux(hom[pl], aqn5, lin_v), name=f"{pl}_v5",
+            # 5, 6: homogeneous: the 18-bit operand (only AQn ~ +2**M rounds up to
+            # +2**17); linear: the result, rounded once and saturated to the format: the
+            # rounding's sum (one carry chain from registers) at 5, the saturation
+            # (LUTs) at 6
+            r5 = pipe.reg((kept4 + carry4).shift_right(1), name=f"{pl}_r5", shape=signed(F))
+            pre5 = pipe.reg(pre4, name=f"{pl}_pre5")
+            aqn6, _ = saturate(m, r5, AQ_FORMAT, f"{pl}_aqn5")
+            lin_v, lin_over = saturate(m, r5, fmt, f"{pl}_lin5")
+            v6[pl] = pipe.reg(Mux(hom[pl], aqn6, lin_v), name=f"{pl}_v6",
                               shape=signed(max(AQ_BITS, fmt.width + 1)))
-            flag5[pl] = pipe.reg(Mux(hom[pl], pre4, lin_over), name=f"{pl}_flag5")
-        # 5 -> 8 (values) and 5 -> 9 (flags) while the divider works: each group waits
+            flag6[pl] = pipe.reg(Mux(hom[pl], pre5, lin_over), name=f"{pl}_flag6")
+        # 6 -> 8 (values) and 6 -> 9 (flags) while the divider works: each group waits
         # as one word per stage (the same registers as one chain per plane)
-        v8 = _delay_group(pipe, v5, wait, "v")
-        flag9 = _delay_group(pipe, flag5, wait + 1, "flag")
+        wait = 2 + RECIPROCAL_LATENCY - 6  # the operand waits from stage 6 to stage 8
+        assert wait >= 0
+        v8 = _delay_group(pipe, v6, wait, "v")
+        flag9 = _delay_group(pipe, flag6, wait + 1, "flag")
 
         # the earlier flags, ORed while the product is formed (stage 10), wait to 12
         early12 = pipe.delay(pipe.reg(reduce(operator.or_, flag9.values()), name="early10"),
@@ -264,12 +277,20 @@ class Perspective(wiring.Component):
             kept, carry = round_shift_parts(Mux(low10, prod10 << 1, prod10), k)
             kept11 = pipe.reg(kept, name=f"{pl}_kept11")
             carry11 = pipe.reg(carry, name=f"{pl}_carry11")
-            rounded12 = pipe.reg((kept11 + carry11).shift_right(1), name=f"{pl}_rounded12")
-            # 13: saturate; q <= 0 gives 0
-            hom_v, hom_over = saturate(m, Mux(zero12, 0, rounded12), fmt, f"{pl}_hom12")
+            total = (kept11 + carry11).shift_right(1)
+            rounded = Signal(total.shape(), name=f"{pl}_rounded11")
+            m.d.comb += rounded.eq(total)
+            rounded12 = pipe.reg(rounded, name=f"{pl}_rounded12")
+            # whether it saturates, registered with it: the 17 planes' tests and their OR
+            # in one clock into the flag were the stage's limit (3a8bde2, seed 2: 5 LUT4,
+            # 6.72 ns)
+            _, over = saturate(m, rounded, fmt, f"{pl}_sat11")
+            over12 = pipe.reg(over, name=f"{pl}_over12")
+            # 13: saturate; q <= 0 gives 0 (not flagged as a saturation: zero12 is)
+            hom_v, _ = saturate(m, Mux(zero12, 0, rounded12), fmt, f"{pl}_hom12")
             results[pl] = pipe.reg(Mux(hom[pl], hom_v, lin12), name=f"{pl}_out13",
                                    shape=shape_of(fmt))
-            overs.append(hom[pl] & (hom_over | zero12))
+            overs.append(hom[pl] & (over12 | zero12))
         clamped13 = pipe.reg(reduce(operator.or_, overs, early12), name="clamped13")
 
         op = self.o.payload
