@@ -2,7 +2,6 @@
 
 from amaranth.hdl import Cat, Const, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
-from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from hdl.pipeline import StallPipeline
@@ -175,23 +174,26 @@ def normalize_stages(m, pipe, v, p: NormalizeParams, *, prefix="norm",
     zero5 = reg(s4 == 0, "zero5")
     # 6: sn has its leading one at bit S-1. b = S - lz; s = ms 4**k with k = (b-1) >> 1,
     # ms in [2, 4) when b is even, i.e. lz even (S is even)
-    sn6 = reg((s5 << lz5)[:S], "sn6", unsigned(S))
-    hi6 = reg(~lz5[0] & ~zero5, "hi6")
+    sn = Signal(unsigned(S), name=f"{prefix}_sn5")
+    hi = Signal(name=f"{prefix}_hi5")
+    m.d.comb += [sn.eq((s5 << lz5)[:S]), hi.eq(~lz5[0] & ~zero5)]
+    sn6 = reg(sn, "sn6")
+    hi6 = reg(hi, "hi6")
     bm1 = Signal(signed(S.bit_length() + 2), name=f"{prefix}_bm1")  # b - 1 = S-1-lz
     m.d.comb += bm1.eq(S - 1 - lz5)
     k6 = reg(Mux(zero5, 0, bm1 >> 1), "k6", unsigned(p.k_bits))
     bs6 = reg(Mux(zero5, 0, bm1), "bs6", unsigned((S - 1).bit_length()))
     zero6 = reg(zero5, "zero6")
-    # 7: rsqrt ROM, row = (hi, top K bits of the fraction); the read port's register is
-    # this stage. dx = the next D bits; the rest of the fraction is dropped.
+    # 7: rsqrt ROM, row = (hi, top K bits of the fraction): the address register is
+    # stage 6 (as sn6, hi6), the data register stage 7 (pipe.rom: on ECP5 the block RAM's
+    # output register; a read port's data straight out of the DP16KD array, 4.26 ns
+    # after the clock, then into the MULT18X18D, was the lighting stage's limit at
+    # a6a5595, seed 2). dx = the next D bits; the rest of the fraction is dropped.
     c0, c1 = p.table
-    table = Memory(
-        shape=data.StructLayout({"c0": unsigned(p.c0_bits), "c1": unsigned(p.c1_bits)}),
-        depth=p.rows,
-        init=[{"c0": int(a), "c1": int(b)} for a, b in zip(c0, c1, strict=True)])
-    m.submodules[f"{prefix}_table"] = table
-    rd = table.read_port(domain="sync")
-    m.d.comb += [rd.addr.eq(Cat(sn6[M - K:M], hi6)), rd.en.eq(pipe.enable(p.c0_bits + p.c1_bits))]
+    word7 = pipe.rom([int(a) | int(b) << p.c0_bits for a, b in zip(c0, c1, strict=True)],
+                     Cat(sn[M - K:M], hi), name=f"{prefix}_table",
+                     shape=data.StructLayout({"c0": unsigned(p.c0_bits),
+                                              "c1": unsigned(p.c1_bits)}))
     dx7 = reg(sn6[p.drop_bits:p.drop_bits + D], "dx7")
     if S >= LEN_FRAC + 1:
         m1c = sn6[S - LEN_FRAC - 1:]
@@ -199,10 +201,10 @@ def normalize_stages(m, pipe, v, p: NormalizeParams, *, prefix="norm",
         m1c = Cat(Const(0, LEN_FRAC + 1 - S), sn6)
     m1c7 = reg(m1c, "m1c7", unsigned(LEN_FRAC + 1))
     # 8, 9: c1 * dx, (G-K) x D unsigned: the ROM word into the multiplier's registers
-    prod9 = pipe.mul(rd.data.c1, dx7, name=f"{prefix}_prod9")
+    prod9 = pipe.mul(word7.c1, dx7, name=f"{prefix}_prod9")
     # 10: the product in fabric registers, placed by the subtraction
     prod10 = reg(prod9, "prod10")
-    c0_10 = delay(rd.data.c0, 3, "c0")
+    c0_10 = delay(word7.c0, 3, "c0")
     # 11: Y = interpolated value at G+D fraction bits >> (G+D-18); c0 carries the
     # rounding constant, so the floor is round to nearest. Y <= 2**18: clamp the one code
     # 2**18 (a test of the bits above 18). Y goes into the scale products' registers.
