@@ -5,7 +5,7 @@ from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from hdl.pipeline import StallPipeline
-from hdl.reciprocal import leading_zeros
+from hdl.reciprocal import coarse_shift, leading_zeros
 from model.normalize import INPUT_FIELDS, LEN_FRAC, RSQRT_BITS, UNIT_FIELDS, NormalizeParams
 
 __all__ = ["NORMALIZE_LATENCY", "Normalizer", "normalize_stages"]
@@ -169,14 +169,17 @@ def normalize_stages(m, pipe, v, p: NormalizeParams, *, prefix="norm",
     sz3 = reg(sq2[2], "sz3")
     s4 = reg(sxy3 + sz3, "s4", unsigned(S))
     # 5: leading zeros (S for s = 0)
+    # (and s shifted left by the multiples of 8 of lz, so that stage 6 shifts by
+    # lz % 8 only: the whole shift into the table's address register was the lighting
+    # stage's limit at 20c8340, seed 1, 7.11 ns from lz5)
     lz5 = reg(leading_zeros(m, s4, name=f"{prefix}_lz4"), "lz5")
-    s5 = reg(s4, "s5")
+    sc5 = reg(coarse_shift(m, s4, name=f"{prefix}_coarse4"), "sc5")
     zero5 = reg(s4 == 0, "zero5")
     # 6: sn has its leading one at bit S-1. b = S - lz; s = ms 4**k with k = (b-1) >> 1,
     # ms in [2, 4) when b is even, i.e. lz even (S is even)
     sn = Signal(unsigned(S), name=f"{prefix}_sn5")
     hi = Signal(name=f"{prefix}_hi5")
-    m.d.comb += [sn.eq((s5 << lz5)[:S]), hi.eq(~lz5[0] & ~zero5)]
+    m.d.comb += [sn.eq((sc5 << lz5[:3])[:S]), hi.eq(~lz5[0] & ~zero5)]
     sn6 = reg(sn, "sn6")
     hi6 = reg(hi, "hi6")
     bm1 = Signal(signed(S.bit_length() + 2), name=f"{prefix}_bm1")  # b - 1 = S-1-lz
