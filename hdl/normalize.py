@@ -211,9 +211,16 @@ def normalize_stages(m, pipe, v, p: NormalizeParams, *, prefix="norm",
     # 11: Y = interpolated value at G+D fraction bits >> (G+D-18); c0 carries the
     # rounding constant, so the floor is round to nearest. Y <= 2**18: clamp the one code
     # 2**18 (a test of the bits above 18). Y goes into the scale products' registers.
-    ydiff = Signal(unsigned(p.c0_bits + D), name=f"{prefix}_ydiff10")
-    m.d.comb += ydiff.eq((c0_10 << D) - prod10)
-    yfull = ydiff[p.y_shift:]
+    # c0 2**D has D low zeros, and Y drops them (y_shift = D + guard bits), so Y is the
+    # top of c0 - prod[D:] - (prod's low D bits are not all 0): a chain of c0's width,
+    # not c0's + D, the borrow registered a clock ahead from the DSP's output (the whole
+    # subtraction into the scale products' DSPs was the lighting stage's limit at
+    # 20c8340, seed 2, 7.35 ns)
+    assert p.y_shift >= D
+    borrow10 = reg(prod9[:D].any(), "borrow10")
+    ydiff = Signal(unsigned(p.c0_bits), name=f"{prefix}_ydiff10")  # ((c0 << D) - prod) >> D
+    m.d.comb += ydiff.eq(c0_10 - prod10[D:] - borrow10)
+    yfull = ydiff[p.y_shift - D:]
     y_in = Signal(unsigned(RSQRT_BITS), name=f"{prefix}_y10")
     m.d.comb += y_in.eq(Mux(yfull[RSQRT_BITS:].any(), (1 << RSQRT_BITS) - 1, yfull))
     # 11, 12: scale products, (w-1) x 18 unsigned; the length's 18 x 18 unsigned
