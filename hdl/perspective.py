@@ -26,6 +26,9 @@ AQ_FORMAT = Fixed(AQ_BITS, 0, True)
 #: Clocks from a rasterizer fragment to its WC fragment.
 PERSPECTIVE_LATENCY = 13
 
+#: Register bits per copy of the stall enable (``StallPipeline(group_bits=...)``).
+ENABLE_GROUP_BITS = 1024
+
 #: The normalising shift's low lz bits, its count within an 8-bit group, applied a clock
 #: after the multiples of 8 (stage 3).
 SPLIT_SHIFT_BITS = 3
@@ -135,7 +138,13 @@ class Perspective(wiring.Component):
         m = Module()
         p = self.params
         M, F, Wr = p.mag_bits, p.frag_bits, p.recip_width
-        pipe = StallPipeline(m, self.i, self.o, self.latency, platform=platform)
+        # the stall enable in copies, one per 1,024 register bits (each from its own copy
+        # of the valid chain): one enable to every register was the stage's limit at
+        # 1a5fdbd, seed 2 (o.valid to the pass-through fields' load enables, 5.10 of
+        # 5.67 ns routing)
+        pipe = StallPipeline(m, self.i, self.o, self.latency, platform=platform,
+                             group_bits=ENABLE_GROUP_BITS)
+        self._pipe = pipe  # for a formal bench: the copies of the enable
         ip = self.i.payload
 
         # 0: q's magnitude (q <= 0 is "no reciprocal"), g = the count of its leading
@@ -154,7 +163,6 @@ class Perspective(wiring.Component):
             with m.If(qc0[max(tops[k] - group, 0):tops[k]].any()):
                 m.d.comb += g0.eq(k)
         qcc1 = pipe.reg(coarse_shift(m, qc0, name="qcc0"), name="qcc1")
-        zero1 = pipe.reg(qc0 == 0, name="zero1")
         # 1: lz = 8 g + fine: the leading one of Qc << 8 g is in its top 8 bits (or Qc =
         # 0), so fine is the leading zeros of its top 7 (7 when only the 8th is set).
         # (For Qc = 0, lz = 8 (groups - 1) + 7, which is not M at every width; no result
@@ -170,18 +178,21 @@ class Perspective(wiring.Component):
         mant8, shift8, _ = reciprocal_stages(m, pipe, qr2, p.recip, prefix="recip",
                                              normalized=True)
         low10 = pipe.delay(shift8 == Wr - 1, 2, name="low")  # shift is Wr or Wr - 1
-        zero12 = pipe.delay(zero1, 11, name="zero")
+        # Qc = 0 iff the top group of Qc << 8 g is 0: an OR of 8 register bits (Qc's
+        # compare with 0 out of q's register, a carry chain, was the stage's limit at
+        # 1a5fdbd, seed 1, 5.58 ns)
+        zero2 = pipe.reg(~qcc1[M - group:].any(), name="zero2")
+        zero12 = pipe.delay(zero2, 10, name="zero")
 
         # 4: of AQn = plane << lz, stage 5 rounds away the low `drop` bits: its result
         # depends on the bits below the half bit only through "are they all zero" (the
         # tie of a negative AQn). So only AQn's bits from the half bit up are shifted,
         # and those below it are one sticky bit: the OR of the plane's bits
-        # [0, drop - 1 - lz), under a mask shared by every plane (the OR at stage 4).
+        # [0, drop - 1 - lz), under a mask shared by every plane (the OR at stage 3).
         drop = M - (AQ_BITS - 1)
         low_maskc1 = pipe.reg(((1 << (drop - 1)) - 1) >> (g0 * group), name="low_maskc1",
                               shape=unsigned(drop - 1))
         low_mask2 = pipe.reg(low_maskc1 >> fine1, name="low_mask2", shape=unsigned(drop - 1))
-        low_mask3 = pipe.reg(low_mask2, name="low_mask3")
         # the bounds +-Qc and the shift counts, each in one register that the planes'
         # copies take (a copy a clock later, 0 for a linear plane)
         qc1 = pipe.reg(qc0, name="qc1")
@@ -220,14 +231,15 @@ class Perspective(wiring.Component):
             for b in reversed(range(len(g_pl2))):
                 shifted = Mux(g_pl2[b], shifted << (group << b), shifted)[:F]
             v3 = pipe.reg(shifted, name=f"{pl}_v3", shape=signed(F))
-            low3 = pipe.reg(v2[:drop - 1], name=f"{pl}_low3")  # the sticky bit's, at 4
+            # the sticky bit at 3, from registers (at 4, behind a register of the low
+            # bits, it was the stage's limit at 1a5fdbd, seed 3: 4 LUT4, 5.36 ns)
+            sticky3 = pipe.reg((v2[:drop - 1] & low_mask2).any(), name=f"{pl}_sticky3")
             pre3 = pipe.reg(pre2, name=f"{pl}_pre3")
             fine_pl3 = pipe.reg(Mux(hom[pl], fine2, 0), name=f"{pl}_fine3")
             shifted = v3
             for b in reversed(range(SPLIT_SHIFT_BITS)):
                 shifted = Mux(fine_pl3[b], shifted << (1 << b), shifted)[:F]
-            sticky = (low3 & low_mask3).any()
-            aqn = Cat(sticky, Const(0, drop - 2), shifted[drop - 1:F]).as_signed()
+            aqn = Cat(sticky3, Const(0, drop - 2), shifted[drop - 1:F]).as_signed()
             # 4: the rounding's two halves (``round_shift_parts``), the mode's chosen
             # here: homogeneous: round_shift(aqn, drop), whose bits below the half bit
             # are the sticky bit and zeros; linear: round_shift(plane, linear_shift)
