@@ -26,9 +26,6 @@ AQ_FORMAT = Fixed(AQ_BITS, 0, True)
 #: Clocks from a rasterizer fragment to its WC fragment.
 PERSPECTIVE_LATENCY = 13
 
-#: Register bits per copy of the stall enable (``StallPipeline(group_bits=...)``).
-ENABLE_GROUP_BITS = 1024
-
 #: The normalising shift's low lz bits, its count within an 8-bit group, applied a clock
 #: after the multiples of 8 (stage 3).
 SPLIT_SHIFT_BITS = 3
@@ -138,13 +135,7 @@ class Perspective(wiring.Component):
         m = Module()
         p = self.params
         M, F, Wr = p.mag_bits, p.frag_bits, p.recip_width
-        # the stall enable in copies, one per 1,024 register bits (each from its own copy
-        # of the valid chain): one enable to every register was the stage's limit at
-        # 1a5fdbd, seed 2 (o.valid to the pass-through fields' load enables, 5.10 of
-        # 5.67 ns routing)
-        pipe = StallPipeline(m, self.i, self.o, self.latency, platform=platform,
-                             group_bits=ENABLE_GROUP_BITS)
-        self._pipe = pipe  # for a formal bench: the copies of the enable
+        pipe = StallPipeline(m, self.i, self.o, self.latency, platform=platform)
         ip = self.i.payload
 
         # 0: q's magnitude (q <= 0 is "no reciprocal"), g = the count of its leading

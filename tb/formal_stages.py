@@ -624,27 +624,6 @@ def rasterizer_flow(b: Bench) -> None:
     b.cover(_accepted(i) & r.busy & o.valid, "rasterizer: a record taken while emitting")
 
 
-def _elaborate_inside(wrapper, platform) -> Module:
-    """A module with ``wrapper.inner`` elaborated in it and connected to the wrapper's
-    ports of the same names (``i``, ``o`` and every other port of the inner unit), for
-    a wrapper that reads what the unit builds as it elaborates (``inner._pipe``)."""
-    m = Module()
-    inner = wrapper.inner
-    m.submodules.inner = inner.elaborate(platform)
-    inner._MustUse__used = True  # elaborated just above, not through Fragment.get
-    wiring.connect(m, wiring.flipped(wrapper.i), inner.i)
-    wiring.connect(m, inner.o, wiring.flipped(wrapper.o))
-    mine = {path: value for path, _, value in wrapper.signature.flatten(wrapper)}
-    for path, member, value in inner.signature.flatten(inner):
-        if path[0] in ("i", "o"):
-            continue
-        if member.flow == wiring.In:
-            m.d.comb += value.eq(mine[path])
-        else:
-            m.d.comb += mine[path].eq(value)
-    return m
-
-
 class _CopiesAgree(wiring.Component):
     """``inner`` with its ports and one more output, ``copies_agree``, which a subclass
     drives (a bench sees only the ports of its design)."""
@@ -670,24 +649,6 @@ class RasterizerCopies(_CopiesAgree):
         same = [c == copies[0] for copies in r.control_copies().values() for c in copies[1:]]
         m.d.comb += self.copies_agree.eq(Cat(*same).all())
         return m
-
-
-class PipelineCopies(_CopiesAgree):
-    """A unit built on a ``StallPipeline`` with copies of its stall enable
-    (``group_bits``), whose ``copies_agree`` says that every copy's valid chain holds
-    the first's (``StallPipeline.copies_agree``; the unit keeps its pipeline as
-    ``_pipe``)."""
-
-    def elaborate(self, platform):
-        m = _elaborate_inside(self, platform)
-        m.d.comb += self.copies_agree.eq(self.inner._pipe.copies_agree())
-        return m
-
-
-def copies_agree(b: Bench) -> None:
-    """The copies of the unit's stall enable agree (``PipelineCopies``): true from
-    reset, and what an induction needs to hold every group's registers together."""
-    b.check(b.dut.copies_agree, "the copies of the stall enable agree")
 
 
 def rasterizer_copies_agree(b: Bench) -> None:
@@ -730,7 +691,19 @@ class LightingCredits(wiring.Component):
         super().__init__(members)
 
     def elaborate(self, platform):
-        m = _elaborate_inside(self, platform)
+        m = Module()
+        m.submodules.inner = self.inner.elaborate(platform)
+        self.inner._MustUse__used = True  # elaborated just above, not through Fragment.get
+        wiring.connect(m, wiring.flipped(self.i), self.inner.i)
+        wiring.connect(m, self.inner.o, wiring.flipped(self.o))
+        mine = {path: value for path, _, value in self.signature.flatten(self)}
+        for path, member, value in self.inner.signature.flatten(self.inner):
+            if path[0] in ("i", "o"):
+                continue
+            if member.flow == wiring.In:
+                m.d.comb += value.eq(mine[path])
+            else:
+                m.d.comb += mine[path].eq(value)
         pipe, last = self.inner._pipe, self.inner._last
         v = pipe.valid
         # stage s's valid bit is v[s - 1]; last[s - 1] is stage s's "last round" (1..46)
@@ -1029,15 +1002,13 @@ def top_flow(b: Bench) -> None:
 
 # ------------------------------------------------------------------- the checks
 
-def _fixed_stage_checks(name: str, invariants=(), *, params=(),
-                        copies: bool = False) -> list[Check]:
+def _fixed_stage_checks(name: str, invariants=(), *, params=()) -> list[Check]:
     """The stream rules of a fixed-latency stage, as the units' (``<stage>.stall_rule``:
     stall and ready rule, 2-induction; ``<stage>.stream``: ready rule, occupancy and
     fixed latency on valid and ready, BMC to latency + 4), and one check per entry
     ``(label, properties, options)`` of ``invariants``, BMC to latency + 2 (options:
     ``long``, ``pins``: ports tied to constants, see :class:`Pinned`; ``params``: other
-    widths; ``note``). ``copies``: a stage with copies of its stall enable, whose stall
-    rule's induction also asserts that they agree (:class:`PipelineCopies`)."""
+    widths; ``note``)."""
     L = _stage_latency(name)
 
     def make(pins=None):
@@ -1046,13 +1017,8 @@ def _fixed_stage_checks(name: str, invariants=(), *, params=(),
         return lambda **kw: stage(name, **kw)
 
     rules = (ready_rule, occupancy, fixed_latency)
-    if copies:
-        stall_props = (ready_rule, stall_rule, copies_agree)
-        stall_make = lambda **kw: PipelineCopies(stage(name, **kw))  # noqa: E731
-    else:
-        stall_props, stall_make = (ready_rule, stall_rule), make()
-    out = [Check(f"{name}.stall_rule", name, stall_props, L + 2, induction=2,
-                 make=stall_make, params=params),
+    out = [Check(f"{name}.stall_rule", name, (ready_rule, stall_rule), L + 2, induction=2,
+                 make=make(), params=params),
            Check(f"{name}.stream", name, rules, L + 4, smtbmc_args=CONTROL_ARGS,
                  make=make(), params=params)]
     for label, props, opts in invariants:
@@ -1074,7 +1040,7 @@ _NORM_NARROW = (("width", 8), ("out_frac", 8), ("index_bits", 5))
 
 
 STAGE_CHECKS: tuple[Check, ...] = (
-    *_fixed_stage_checks("perspective", copies=True, invariants=[
+    *_fixed_stage_checks("perspective", [
         ("pass_through", (perspective_pass_through,), {"long": True, "note": "11 CPU s"}),
         ("linear", (perspective_linear,), {"pins": {"state": _ALL_LINEAR}, "long": True,
                                            "note": "35 CPU s"}),
