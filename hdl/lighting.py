@@ -597,8 +597,14 @@ class Lighting(wiring.Component):
                 for j in range(3)]
         # attenuation terms: k1_mant x len_mant and k2_mant x sq_mant, 16 x 18 unsigned;
         # right shifts r = shift - exponent (r <= 0: the term saturates q)
-        p1_18 = pipe.mul(field(16, "k1_mant"), ln["len_mant"], name=f"{pre}_p1_18")
-        p2_18 = pipe.mul(field(16, "k2_mant"), ln["sq_mant"], name=f"{pre}_p2_18")
+        k1_16, k2_16 = field(16, "k1_mant"), field(16, "k2_mant")
+        p1_18 = pipe.mul(k1_16, ln["len_mant"], name=f"{pre}_p1_18")
+        p2_18 = pipe.mul(k2_16, ln["sq_mant"], name=f"{pre}_p2_18")
+        # whether each exact product is nonzero, from its operands beside the
+        # multiplier (its output's OR, out of the MULT18X18D into the saturation's
+        # register, was the stage's limit at ff516b9, seed 1: 4.67 ns of routing)
+        nz18 = [pipe.delay((a != 0) & (b != 0), 2, name=f"{pre}_nzt{k}")
+                for k, (a, b) in enumerate(((k1_16, ln["len_mant"]), (k2_16, ln["sq_mant"])))]
         r1_18 = reg(field(17, "k1_shift") - pipe.delay(ln["len_exp"], 1, name=f"{pre}_le"),
                     name=f"{pre}_r1_18", shape=signed(8))
         r2_18 = reg(field(17, "k2_shift") - pipe.delay(ln["sq_exp"], 1, name=f"{pre}_se"),
@@ -613,13 +619,13 @@ class Lighting(wiring.Component):
         pa19 = [reg(pa18[0] + pa18[1], name=f"{pre}_pa01_19"), reg(pa18[2], name=f"{pre}_pa2_19")]
         tw = p1_18.shape().width + 1
         t20, sat19 = [], []
-        for k, (prod, r) in enumerate(((p1_18, r1_18), (p2_18, r2_18))):
+        for k, (prod, r, nz) in enumerate(((p1_18, r1_18, nz18[0]), (p2_18, r2_18, nz18[1]))):
             shift = r.as_unsigned()[:6]
             coarse19 = reg(((prod << 1) >> Cat(Const(0, 4), shift[4:6]))[:tw],
                            name=f"{pre}_tcoarse{k}19", shape=unsigned(tw))
             fine19 = reg(shift[:4], name=f"{pre}_tfine{k}19")
             t20.append(reg(coarse19 >> fine19, name=f"{pre}_t{k}20", shape=unsigned(tw)))
-            sat19.append(reg((r <= 0) & (prod != 0), name=f"{pre}_sat{k}19"))
+            sat19.append(reg((r <= 0) & nz, name=f"{pre}_sat{k}19"))
         # ---- 20: dots exact at 2V fraction bits; 21: T1 + T2 rounded. (t + 1) >> 1 is
         # (t >> 1) + t[0]: the two low bits are carry-ins, T1's here and T2's in q, not
         # two incrementers
