@@ -55,9 +55,11 @@ class Normalizer(wiring.Component):
         2  squares a_i^2                                               3 DSP
         3  ax^2 + ay^2
         4  s = |v|^2, exact, 2w bits
-        5  leading zeros of s
-        6  sn = s << lz; octave hi = lz even; k = (2w-1-lz) >> 1
-        7  read the rsqrt ROM (row = hi, top K bits of sn's fraction)
+        5  leading zeros of s; s << (lz & ~7)
+        6  sn = s << lz; octave hi = lz even; k = (2w-1-lz) >> 1 (and the ROM's
+           address register)
+        7  read the rsqrt ROM (row = hi, top K bits of sn's fraction; ``pipe.rom``: on
+           ECP5 the DP16KD's output register)
         8  c1, dx into the multiplier's registers
         9  c1 * dx                                                     1 DSP
        10  c1 dx in fabric registers (the route out of one DSP, the subtraction and
