@@ -5,7 +5,7 @@ from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from hdl.pipeline import StallPipeline
-from hdl.reciprocal import coarse_shift, leading_zeros
+from hdl.reciprocal import COARSE_GROUP_BITS, coarse_shift, leading_zeros
 from model.normalize import INPUT_FIELDS, LEN_FRAC, RSQRT_BITS, UNIT_FIELDS, NormalizeParams
 
 __all__ = ["NORMALIZE_LATENCY", "Normalizer", "normalize_stages"]
@@ -181,7 +181,7 @@ def normalize_stages(m, pipe, v, p: NormalizeParams, *, prefix="norm",
     # ms in [2, 4) when b is even, i.e. lz even (S is even)
     sn = Signal(unsigned(S), name=f"{prefix}_sn5")
     hi = Signal(name=f"{prefix}_hi5")
-    m.d.comb += [sn.eq((sc5 << lz5[:3])[:S]), hi.eq(~lz5[0] & ~zero5)]
+    m.d.comb += [sn.eq((sc5 << lz5[:COARSE_GROUP_BITS])[:S]), hi.eq(~lz5[0] & ~zero5)]
     sn6 = reg(sn, "sn6")
     hi6 = reg(hi, "hi6")
     bm1 = Signal(signed(S.bit_length() + 2), name=f"{prefix}_bm1")  # b - 1 = S-1-lz

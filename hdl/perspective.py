@@ -9,7 +9,13 @@ from amaranth.lib.wiring import In, Out
 
 from hdl.formats import round_shift_parts, saturate, shape_of
 from hdl.pipeline import StallPipeline
-from hdl.reciprocal import RECIPROCAL_LATENCY, coarse_shift, leading_zeros, reciprocal_stages
+from hdl.reciprocal import (
+    COARSE_GROUP_BITS,
+    RECIPROCAL_LATENCY,
+    coarse_shift_groups,
+    leading_zeros,
+    reciprocal_stages,
+)
 from model.formats import PLANE_FRAG_BITS, Fixed
 from model.perspective import AQ_BITS, ATTR_PLANES, OUTPUT_FIELDS, PerspectiveParams
 from model.rasterizer import PLANE_ATTRIBUTE, PLANE_FORMAT
@@ -27,8 +33,8 @@ AQ_FORMAT = Fixed(AQ_BITS, 0, True)
 PERSPECTIVE_LATENCY = 13
 
 #: The normalising shift's low lz bits, its count within an 8-bit group, applied a clock
-#: after the multiples of 8 (stage 3).
-SPLIT_SHIFT_BITS = 3
+#: after the multiples of 8 (stage 4).
+SPLIT_SHIFT_BITS = COARSE_GROUP_BITS
 
 
 def _delay_group(pipe, values: dict, cycles: int, name: str) -> dict:
@@ -147,13 +153,8 @@ class Perspective(wiring.Component):
         qc0 = Signal(unsigned(M), name="qc0")
         qneg0, qpos0 = ip.q[-1], ip.q[:M]
         m.d.comb += qc0.eq(Mux(qneg0, 0, qpos0))
-        tops = range(M, 0, -group)
-        g0 = Signal(range(len(tops)), name="g0")
-        m.d.comb += g0.eq(len(tops) - 1)
-        for k in reversed(range(len(tops))):  # later assignments win: the highest group
-            with m.If(qc0[max(tops[k] - group, 0):tops[k]].any()):
-                m.d.comb += g0.eq(k)
-        qcc1 = pipe.reg(coarse_shift(m, qc0, name="qcc0"), name="qcc1")
+        qcc0, g0 = coarse_shift_groups(m, qc0, name="qcc0")
+        qcc1 = pipe.reg(qcc0, name="qcc1")
         # 1: lz = 8 g + fine: the leading one of Qc << 8 g is in its top 8 bits (or Qc =
         # 0), so fine is the leading zeros of its top 7 (7 when only the 8th is set).
         # (For Qc = 0, lz = 8 (groups - 1) + 7, which is not M at every width; no result

@@ -5,7 +5,7 @@ from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from hdl.pipeline import StallPipeline
-from hdl.reciprocal import coarse_shift, leading_zeros
+from hdl.reciprocal import COARSE_GROUP_BITS, coarse_shift, leading_zeros
 from model.phong import PhongParams
 
 __all__ = ["PHONG_LATENCY", "DirectPhong", "phong_stages"]
@@ -147,7 +147,7 @@ def phong_stages(m, pipe: StallPipeline, x, n, p: PhongParams, *, prefix="phong"
     # 2: x << lz has its leading one at bit X-1; the X-1 bits below are the mantissa's
     # fraction f (x = 0 gives f = 0, its result is the special case)
     fn = Signal(p.mant_frac, name=f"{prefix}_fn")
-    m.d.comb += fn.eq((xc1 << lz1[:3])[:p.mant_frac])
+    m.d.comb += fn.eq((xc1 << lz1[:COARSE_GROUP_BITS])[:p.mant_frac])
     f2 = reg(fn, "f2")
     # 3: log ROM row = top KL bits of f: the address register is stage 2 (as f2), the
     # data register stage 3 (pipe.rom: on ECP5 the block RAM's output register)

@@ -24,19 +24,32 @@ def leading_zeros(m, value, *, name: str) -> Signal:
     return lz
 
 
-def coarse_shift(m, value, *, name: str) -> Signal:
-    """Combinational ``value`` shifted left by 8 times the number of its all-zero 8-bit
-    groups counted from the top (the leading-zero count rounded down to a multiple of
-    8, found in parallel with it), so that the next stage shifts by ``lz % 8`` only,
-    one 8:1 multiplexer level."""
+#: log2 of the group :func:`coarse_shift` counts in: it shifts by a multiple of 8, so
+#: the next stage shifts by ``lz % 8``, the count's low COARSE_GROUP_BITS bits.
+COARSE_GROUP_BITS = 3
+
+
+def coarse_shift_groups(m, value, *, name: str) -> tuple[Signal, Signal]:
+    """Combinational ``(value << 8 g, g)``: g the number of ``value``'s all-zero 8-bit
+    groups counted from the top (the last group may be shorter), i.e. the leading-zero
+    count rounded down to a multiple of 8, over 8, found in parallel with it, so that
+    the next stage shifts by ``lz % 8`` only, one 8:1 multiplexer level. For
+    ``value = 0`` the shifted value is 0 and g the last group's index."""
     width = len(value)
+    step = 1 << COARSE_GROUP_BITS
+    tops = range(width, 0, -step)
     coarse = Signal(width, name=name)
-    m.d.comb += coarse.eq(0)
-    tops = list(range(width, 0, -8))
-    for k in range(len(tops) - 1, -1, -1):  # later assignments win: the highest group
-        with m.If(value[max(tops[k] - 8, 0):tops[k]] != 0):
-            m.d.comb += coarse.eq(value << (8 * k))
-    return coarse
+    groups = Signal(range(len(tops)), name=f"{name}_groups")
+    m.d.comb += [coarse.eq(0), groups.eq(len(tops) - 1)]
+    for k in reversed(range(len(tops))):  # later assignments win: the highest group
+        with m.If(value[max(tops[k] - step, 0):tops[k]] != 0):
+            m.d.comb += [coarse.eq(value << (step * k)), groups.eq(k)]
+    return coarse, groups
+
+
+def coarse_shift(m, value, *, name: str) -> Signal:
+    """The shifted value of :func:`coarse_shift_groups`."""
+    return coarse_shift_groups(m, value, name=name)[0]
 
 
 class Reciprocal(wiring.Component):
@@ -136,7 +149,7 @@ def reciprocal_stages(m, pipe: StallPipeline, q, p: ReciprocalParams, *, prefix=
     qc1 = reg(q if normalized else coarse_shift(m, q, name=f"{prefix}_coarse0"), "qc1")
     # 2: normalise; the leading one is dropped, M = width-1 fraction bits remain
     fn = Signal(p.mant_frac, name=f"{prefix}_fn")
-    m.d.comb += fn.eq((qc1 << lz1[:3])[:p.mant_frac])
+    m.d.comb += fn.eq((qc1 << lz1[:COARSE_GROUP_BITS])[:p.mant_frac])
     f2 = reg(fn, "f2")
     lz2, zero2 = reg(lz1, "lz2"), reg(zero1, "zero2")
     # 3: segment table, addressed by the top K bits of the normalised value: its address
