@@ -110,16 +110,26 @@ class PortHarness(wiring.Component):
     a chain of ten thousand flip-flops overflows the stack of Yosys's WebAssembly build
     in a topological sort.)
 
+    With ``ready_high``, ``o.ready`` is held at 1 instead (no chain bit): the unit as
+    inside the pipeline's credit span (``hdl.visaplus.CREDIT_SPAN``), where nothing
+    stalls it and its stall enable is a constant that Yosys removes.
+
     Members
     -------
     sin : ``In(lanes)``; shift : ``In(1)``; capture : ``In(1)``; sout : ``Out(lanes)``.
     """
 
-    def __init__(self, design, *, lanes: int = 32):
+    def __init__(self, design, *, lanes: int = 32, ready_high: bool = False):
         self.design = design
         self.lanes = lanes
+        self.ready_high = ready_high
+        if ready_high and "o" not in design.signature.members:
+            self._MustUse__used = True  # (not built: no "never used" warning for it)
+            raise ValueError("ready_high needs a design with an output stream o")
         self.in_bits = self.out_bits = 0
-        for _, member, value in design.signature.flatten(design):
+        for path, member, value in design.signature.flatten(design):
+            if ready_high and path == ("o", "ready"):
+                continue
             if member.flow == In:
                 self.in_bits += len(Value.cast(value))
             else:
@@ -131,7 +141,10 @@ class PortHarness(wiring.Component):
         m = Module()
         m.submodules.design = dut = self.design
         ins, outs = [], []
-        for _, member, value in dut.signature.flatten(dut):
+        for path, member, value in dut.signature.flatten(dut):
+            if self.ready_high and path == ("o", "ready"):
+                m.d.comb += value.eq(1)
+                continue
             (ins if member.flow == In else outs).append(Value.cast(value))
         n = self.lanes
         if ins:
@@ -217,11 +230,14 @@ def _stage(name: str):
     """One unit of the pixel pipeline, built as ``VisaPlusCore`` builds it (default
     parameters), in a :class:`PortHarness`: every port bit from or to a register, the
     maps and buffers behind its memory ports, as inside the pipeline. The unit alone,
-    without the pipeline's side FIFO and field routing (``FragmentStage``)."""
-    from hdl.visaplus import build_unit
+    without the pipeline's side FIFO and field routing (``FragmentStage``). A unit of
+    the credit span (``hdl.visaplus.CREDIT_SPAN``) has its ``o.ready`` held at 1, as
+    there."""
+    from hdl.visaplus import CREDIT_SPAN, build_unit
     from model.render import PipelineParams
     unit, channels = STAGES[name]
-    return PortHarness(build_unit(unit, PipelineParams(light_channels=channels)))
+    return PortHarness(build_unit(unit, PipelineParams(light_channels=channels)),
+                       ready_high=unit in CREDIT_SPAN)
 
 
 #: design name -> function returning the component to synthesise: the five datapath

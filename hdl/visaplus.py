@@ -9,16 +9,16 @@ way, so the two frames are equal bit for bit):
 
 Each stage after the perspective unit is a ``FragmentStage``: it takes its fields from
 the fragment by name and the rest travel around it (a delay line on the unit's own
-enable, or for the variable-rate lighting stage a FIFO). The stages from the bump engine
-to the specular sampler (``CREDIT_SPAN``) never stall: a ``CreditSpan``
-(``hdl/credit_span.py``) takes a fragment into the bump engine only while it has a
-credit and collects the specular sampler's output in a FIFO that the lighting stage
-reads, whose ``i.ready`` is a register of its own. Blend and the frame buffer stall
-with the pipeline's output, each behind a skid buffer (``hdl/skid.py``), so that no
-ready path runs through more than one stage's enable. The maps, the depth buffer
-and the frame buffer are outside the core, behind memory ports (the paper's separate
-memory chips); ``VisaPlusSim`` adds them as memories, a loader and a scan-out, for
-simulation.
+enable, or for the variable-rate lighting stage a FIFO). The units from the perspective
+unit to the specular sampler (``CREDIT_SPAN``) never stall: a ``CreditSpan``
+(``hdl/credit_span.py``) takes a fragment from the rasterizer into the perspective unit
+only while it has a credit and collects the specular sampler's output in a FIFO that
+the lighting stage reads, whose ``i.ready`` is a register of its own. Blend and the
+frame buffer stall with the pipeline's output, each behind a skid buffer
+(``hdl/skid.py``), so that no ready path runs through more than one stage's enable.
+The maps, the depth buffer and the frame buffer are outside the core, behind memory
+ports (the paper's separate memory chips); ``VisaPlusSim`` adds them as memories, a
+loader and a scan-out, for simulation.
 """
 
 from amaranth.hdl import Module, Signal, unsigned
@@ -58,13 +58,17 @@ LIGHTING_FIFO_DEPTH = OUTPUT_CREDITS + 1
 SHADING_UNITS = ("bump", "reflect", "texture", "environment", "diffuse", "specular",
                  "lighting", "blend", "framebuffer")
 
-#: The stages that never stall, in a ``CreditSpan`` between the perspective unit and
-#: the lighting stage (which takes one pixel in K clocks). As stall-enabled stages they
+#: The units that never stall, in a ``CreditSpan`` between the rasterizer and the
+#: lighting stage (which takes one pixel in K clocks). As stall-enabled stages they
 #: had a skid buffer each (without them the lighting stage's ``i.ready`` reached the
 #: enable of every stage before it in one combinational chain across the die: nextpnr's
 #: estimate for the placed pipeline, 22.7 MHz; with the skids, 57.8), 1,900 LUT4 and
-#: 3,740 FF at b86eab7.
-CREDIT_SPAN = ("bump", "reflect", "texture", "environment", "diffuse", "specular")
+#: 3,740 FF at b86eab7. The perspective unit joined them at the front: its stall enable,
+#: ``o.valid`` to the load enables of its 8,800 flip-flops, was its limit as a stage
+#: (a3459da, ``stage_perspective`` seed 2); in the span ``o.ready`` is 1 and the enable
+#: a constant. Its credits are those of the span without it (``credits_for``: 256).
+CREDIT_SPAN = ("perspective", "bump", "reflect", "texture", "environment", "diffuse",
+               "specular")
 
 #: The stages with a skid buffer before them: those after the lighting stage, which
 #: stall with the pipeline's output (``VisaPlusSim``'s is always ready, a memory port
@@ -143,9 +147,9 @@ class VisaPlusCore(wiring.Component):
         }
         self.stages = {}
         self.skids = {}
-        span_shapes = []
+        span_shapes = [self.perspective.input_layout]
         for name, unit in self.units.items():
-            if name == CREDIT_SPAN[0] or name == "lighting":
+            if name == "lighting":
                 span_shapes.append(data.StructLayout(frag))
             if name in SKID_BEFORE:
                 self.skids[name] = SkidBuffer(data.StructLayout(frag))
@@ -157,7 +161,9 @@ class VisaPlusCore(wiring.Component):
             self.stages[name] = stage
             frag = stage.out_fields
         #: the credits keep the span at one fragment per clock (``credits_for``)
-        self.span_latency = sum(self.stages[name].latency for name in CREDIT_SPAN)
+        assert CREDIT_SPAN[0] == "perspective"
+        self.span_latency = self.perspective.latency + sum(
+            self.stages[name].latency for name in CREDIT_SPAN[1:])
         self.span = CreditSpan(*span_shapes, credits=credits_for(self.span_latency))
         light = self.units["lighting"]
         members = {
@@ -190,7 +196,8 @@ class VisaPlusCore(wiring.Component):
             m.submodules[f"skid_{name}"] = skid
         m.submodules.span = span = self.span
         wiring.connect(m, wiring.flipped(self.i), rast.i)
-        wiring.connect(m, rast.o, persp.i)
+        wiring.connect(m, rast.o, span.entry)
+        wiring.connect(m, span.first, persp.i)
 
         def feed(prev, nxt):  # a stream into the next, field by field
             m.d.comb += [nxt.valid.eq(prev.valid), prev.ready.eq(nxt.ready)]
@@ -199,9 +206,6 @@ class VisaPlusCore(wiring.Component):
 
         prev = persp.o
         for name, stage in self.stages.items():
-            if name == CREDIT_SPAN[0]:
-                feed(prev, span.entry)
-                prev = span.first
             if name == "lighting":
                 feed(prev, span.last)
                 prev = span.exit

@@ -126,6 +126,48 @@ def test_stage_designs_are_the_pipelines_units_in_the_harness(name, cls, channel
     Fragment.get(dut, None)  # it elaborates (and is not left unused)
 
 
+def test_stages_of_the_credit_span_are_timed_with_ready_high():
+    """A unit inside the pipeline's credit span never sees o.ready low, so its stage
+    design holds it at 1 (no chain bit for it); the others take it from a chain."""
+    from hdl.visaplus import CREDIT_SPAN
+    built = []
+    for name, (unit, _) in synth.STAGES.items():
+        built.append(dut := DESIGNS[name]())
+        assert dut.ready_high == (unit in CREDIT_SPAN), name
+    inside = DESIGNS["stage_perspective"]()
+    plain = PortHarness(inside.design)
+    assert inside.ready_high and not plain.ready_high
+    assert plain.in_bits == inside.in_bits + 1 and plain.out_bits == inside.out_bits
+    toy = _Invert()
+    with pytest.raises(ValueError, match="output stream o"):
+        PortHarness(toy, ready_high=True)
+    for dut in (*built, inside, plain):  # built to be inspected, not elaborated
+        dut._MustUse__used = dut.design._MustUse__used = True
+    toy._MustUse__used = True
+
+
+def test_port_harness_ready_high_holds_the_units_enable():
+    """With ready_high the unit's stall enable is 1 at every clock, with a result in
+    its last stage too (so its registers always load)."""
+    from hdl.reciprocal import Reciprocal
+    dut = PortHarness(Reciprocal(), ready_high=True)
+    seen = []
+
+    async def bench(ctx):
+        ctx.set(dut.shift, 1)
+        ctx.set(dut.sin, -1)  # every input bit 1: i.valid high from now on
+        for _ in range(dut.in_bits + dut.design.latency + 4):
+            await ctx.tick()
+            seen.append((ctx.get(dut.design.o.valid), ctx.get(dut.design.o.ready),
+                         ctx.get(dut.design.i.ready)))
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-6)
+    sim.add_testbench(bench)
+    sim.run()
+    assert any(v for v, _, _ in seen) and all(r and ir for _, r, ir in seen)
+
+
 def test_cli_stages_selects_every_stage(monkeypatch, tmp_path):
     seen = {}
 
