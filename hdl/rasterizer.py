@@ -137,8 +137,9 @@ class Rasterizer(wiring.Component):
       half, and per edge (long, and the upper or lower short edge) its x, x - x_max - 1
       (whose sign is ``x > x_max``) and the Bresenham term t = e + m (whose sign gives
       the next step's carry, so a step is one adder per register, its operand chosen
-      by a register bit); per plane the values on the long edge and on the clip
-      column.
+      by a register bit; the long edge also keeps the next row's term, whose sign is
+      then the planes' next carry, a register bit); per plane the values on the long
+      edge and on the clip column.
       The record's held fields (steps, increments, the short edges' constants and the
       lower edge's start, the triangle's constants) load with it.
     * The *row stage* holds the next span: the row's start and end clamped to
@@ -165,7 +166,8 @@ class Rasterizer(wiring.Component):
     decode of ``i``, the span's "empty", "one pixel" and "two pixels" flags, the next
     row's "last", the long edge's next carry, ``o.ready``) is broadcast to them. The
     longest carry chain between two registers is one 40-bit adder (a plane step, after
-    a 2-input multiplexer), or one 33-bit DDA term.
+    a 2-input multiplexer), or one 33-bit DDA term (two in series, overlapping as they
+    ripple, for the long edge's second row when a record loads).
     ``i.ready`` is high when the stepper is idle or leaves the record's last row, so a
     record is accepted while the emitter still works on the previous triangle.
 
@@ -268,6 +270,10 @@ class Rasterizer(wiring.Component):
         acc_e = {pl: sig(signed(A), f"{pl}_on_edge") for pl in PLANES}
         acc_c = {pl: sig(signed(A), f"{pl}_on_col") for pl in PLANES}
         carry = {pl: sig(1, f"{pl}_carry") for pl in PLANES}  # copies of ~tl[E]
+        # the long edge's term a row ahead, t of the next row, so that the planes' next
+        # carry is its sign, a register bit: out of the step's adder into the 18 planes'
+        # copies it was the stage's limit (8931743, seed 2: 6.82 ns, 4.60 of it routing)
+        tl2 = sig(signed(E + 1), "t_long_ahead")
 
         # the record's first row, from i
         has_upper = ip.rows_upper != 0
@@ -284,24 +290,31 @@ class Rasterizer(wiring.Component):
                      tu_in.eq(ip.u_e + ip.u_m), tb_in.eq(ip.b_e + ip.b_m),
                      gu_in.eq(ip.u_x + nxm), gb_in.eq(ip.b_x + nxm)]
         carry_in = ~tl_in[E]
+        # the second row's term, t + m or t + md as t's sign says: both sums in parallel,
+        # each one carry chain behind tl_in's (whose low bits they take as they ripple)
+        tl2_m, tl2_md = sig(signed(E + 1), "t_long_in_m"), sig(signed(E + 1), "t_long_in_md")
+        m.d.comb += [tl2_m.eq(tl_in + ip.l_m), tl2_md.eq(tl_in + ip.l_md)]
+        tl2_in = Mux(carry_in, tl2_md, tl2_m)
 
         def kp1(k):
             return (k + 1)[:X].as_signed()
 
         # one row down: each edge's registers step by k or k + 1 (the carry, a sign bit)
-        def dda(x, g, t, k, k1, em, emd, name):
-            c = ~t[E]
+        # (x steps by this row's carry, c = ~t[E]; the term given, t, by its own sign:
+        # the long edge's is a row ahead)
+        def dda(x, g, c, t, k, k1, em, emd, name):
             kk = Mux(c, k1, k)
             v = sig(signed(X + 1), f"{name}_v")
             w = sig(signed(X + 1), f"{name}_w")
             t_n = sig(signed(E + 1), f"{name}_t_next")
-            m.d.comb += [v.eq(x + kk), w.eq(g + kk), t_n.eq(t + Mux(c, emd, em))]
+            m.d.comb += [v.eq(x + kk), w.eq(g + kk), t_n.eq(t + Mux(~t[E], emd, em))]
             # g follows x's wrap at X bits: flip its top bit when x + k overflows
             g_n = Cat(w[:X], w[X] ^ v[X] ^ v[X - 1]).as_signed()
             return v[:X].as_signed(), g_n, t_n
 
-        xl_n, gl_n, tl_n = dda(xl, gl, tl, h["l_k"], h["l_kp1"], h["l_m"], h["l_md"], "long")
-        xs_n, gs_n, ts_n = dda(xs, gs, ts, sk, skp1, sm, smd, "short")
+        xl_n, gl_n, tl2_n = dda(xl, gl, ~tl[E], tl2, h["l_k"], h["l_kp1"], h["l_m"],
+                                h["l_md"], "long")
+        xs_n, gs_n, ts_n = dda(xs, gs, ~ts[E], ts, sk, skp1, sm, smd, "short")
         left_is2 = left == 2
 
         with m.If(ctl["erec"].i_ready):
@@ -325,7 +338,7 @@ class Rasterizer(wiring.Component):
                     y.eq(ip.y_start), lower.eq(~has_upper),
                     left.eq(Mux(has_upper, ip.rows_upper, rl_in)),
                     sw.eq(has_upper & (ip.rows_upper == 1)), pre_last.eq(pre_last_load),
-                    xl.eq(ip.l_x), gl.eq(gl_in), tl.eq(tl_in),
+                    xl.eq(ip.l_x), gl.eq(gl_in), tl.eq(tl_in), tl2.eq(tl2_in),
                     xs.eq(Mux(has_upper, ip.u_x, ip.b_x)), gs.eq(Mux(has_upper, gu_in, gb_in)),
                     ts.eq(Mux(has_upper, tu_in, tb_in)),
                     sk.eq(Mux(has_upper, ip.u_k, ip.b_k)),
@@ -334,7 +347,8 @@ class Rasterizer(wiring.Component):
                     smd.eq(Mux(has_upper, ip.u_md, ip.b_md)),
                 ]
             with m.Else():  # one row down (this is not the record's last row)
-                m.d.sync += [y.eq(y + 1), xl.eq(xl_n), gl.eq(gl_n), tl.eq(tl_n)]
+                m.d.sync += [y.eq(y + 1), xl.eq(xl_n), gl.eq(gl_n), tl.eq(tl2),
+                             tl2.eq(tl2_n)]
                 with m.If(sw):  # into the lower half: its edge starts
                     m.d.sync += [lower.eq(1), sw.eq(0), left.eq(h["rows_lower"]),
                                  pre_last.eq(h["rl_is2"]),
@@ -356,7 +370,7 @@ class Rasterizer(wiring.Component):
                     inc = Mux(carry[pl], hp[pl]["inc1"], hp[pl]["inc0"])
                     m.d.sync += [acc_e[pl].eq(acc_e[pl] + inc),  # wraps at A bits
                                  acc_c[pl].eq(acc_c[pl] + hp[pl]["dy"]),
-                                 carry[pl].eq(~tl_n[E])]
+                                 carry[pl].eq(~tl2[E])]
 
         # -------------------------------------------------------------- row stage
         # the stepper's row clamped to [0, x_max]: a, b are (start, end) for dir 1 and
