@@ -184,10 +184,9 @@ class Rasterizer(wiring.Component):
     row stage's two start values and step; the emitter's value and step) and the skid's
     frag_bits; 54 40-bit adders (per plane: span, long edge, clip column; inc0/inc1 come
     precomputed). ``stage_rasterizer`` (``python -m hdl.synth --unit stage_rasterizer
-    --speeds 8 --seeds 2``, ports on the harness's registers): 6,072 LUT4, 1,278 CCU2C,
-    15,277 FF, 146.7 MHz at grade 8, limited by the long edge's 33-bit DDA term, whose
-    sign (the next row's carry) goes to the 18 planes' copies (4.6 ns of its 6.8 ns
-    routing).
+    --speeds 8 --seeds 2,3``, ports on the harness's registers) at 943f4b3: 6,107 LUT4,
+    1,312 CCU2C, 15,278 FF, 152.2 and 149.0 MHz at grade 8, limited by the record's row
+    counts, decoded with ``i.valid`` into the 22 control copies (5.3 ns of 6.6 routing).
     """
 
     latency = RASTERIZER_LATENCY
