@@ -126,26 +126,26 @@ class PortHarness(wiring.Component):
         if ready_high and "o" not in design.signature.members:
             self._MustUse__used = True  # (not built: no "never used" warning for it)
             raise ValueError("ready_high needs a design with an output stream o")
-        self.in_bits = self.out_bits = 0
-        for path, member, value in design.signature.flatten(design):
-            if ready_high and path == ("o", "ready"):
-                continue
-            if member.flow == In:
-                self.in_bits += len(Value.cast(value))
-            else:
-                self.out_bits += len(Value.cast(value))
+        ins, outs = self._chained(design)
+        self.in_bits, self.out_bits = sum(map(len, ins)), sum(map(len, outs))
         super().__init__({"sin": In(lanes), "shift": In(1), "capture": In(1),
                           "sout": Out(lanes)})
+
+    def _chained(self, design) -> tuple[list[Value], list[Value]]:
+        """The design's input and output port values that the chains carry (all but
+        ``o.ready`` with ``ready_high``)."""
+        ins, outs = [], []
+        for path, member, value in design.signature.flatten(design):
+            if not (self.ready_high and path == ("o", "ready")):
+                (ins if member.flow == In else outs).append(Value.cast(value))
+        return ins, outs
 
     def elaborate(self, platform):
         m = Module()
         m.submodules.design = dut = self.design
-        ins, outs = [], []
-        for path, member, value in dut.signature.flatten(dut):
-            if self.ready_high and path == ("o", "ready"):
-                m.d.comb += value.eq(1)
-                continue
-            (ins if member.flow == In else outs).append(Value.cast(value))
+        if self.ready_high:
+            m.d.comb += dut.o.ready.eq(1)
+        ins, outs = self._chained(dut)
         n = self.lanes
         if ins:
             bits = Cat(*ins)
