@@ -34,17 +34,20 @@ def cube_coordinate(m, a, *, frac: int, size_bits: int, weight_bits: int, biline
     r = F - W
     size = 1 << mb
     top = (size - 1) << F   # x = S - 1, the last texel centre
+    offset = (1 << C) - (1 << (F - 1))          # X = a' + offset
+    half = (1 << (r - 1)) if r else 0
+    # One carry chain from a' to the index: the clamp's compares are on a' against
+    # constants (X < 0, X > top), beside the offset-and-round sum, not on that sum.
+    # Rounding half up commutes with the clamp: 0 rounds to 0, and top's low F >= r bits
+    # are zero, so top + half rounds to top >> r.
     # a' in [-2**C, 2**C] (C + 2 bits signed) plus a constant: C + 3 bits signed
-    x = Signal(signed(C + 3), name=f"{name}_x")
-    m.d.comb += x.eq(a + ((1 << C) - (1 << (F - 1))))
-    xc = Signal(unsigned(C + 1), name=f"{name}_xc")   # clamped to [0, (S-1) 2**F]
-    m.d.comb += xc.eq(Mux(x < 0, 0, Mux(x > top, top, x)))
-    if r:
-        # round half up on the non-negative code; (S-1) 2**F stays (S-1) 2**W: no carry
-        xr = Signal(unsigned(mb + W), name=f"{name}_xr")
-        m.d.comb += xr.eq((xc + (1 << (r - 1))) >> r)
-    else:
-        xr = xc
+    xh = Signal(signed(C + 3), name=f"{name}_xh")
+    m.d.comb += xh.eq(a + (offset + half))
+    below = Signal(name=f"{name}_below")
+    above = Signal(name=f"{name}_above")
+    m.d.comb += [below.eq(a < -offset), above.eq(a > top - offset)]
+    xr = Signal(unsigned(mb + W), name=f"{name}_xr")  # clamped to [0, (S-1) 2**W]
+    m.d.comb += xr.eq(Mux(below, 0, Mux(above, top >> r, xh[r:r + mb + W])))
     # nearest: floor((a' + 1)/2 S) = (a' + 2**C) >> F in [0, S]; S (a' = +1.0) -> S - 1
     near = Signal(unsigned(C + 2), name=f"{name}_near")
     m.d.comb += near.eq(a + (1 << C))

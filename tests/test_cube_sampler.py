@@ -4,12 +4,13 @@ import numpy as np
 import pytest
 
 from hdl.cube_face import CUBE_FACE_LATENCY
-from hdl.cube_sampler import CUBE_SAMPLER_LATENCY, CubeSampler
+from hdl.cube_sampler import CUBE_SAMPLER_LATENCY, CubeSampler, cube_coordinate
 from model.cube_face import AXES, cube_face_reference
 from model.cube_sampler import (
     ROLES,
     CubeSamplerParams,
     accuracy,
+    cube_axis,
     cube_banks,
     cube_sampler_map,
     cube_sampler_model,
@@ -221,6 +222,48 @@ def test_init_wrong_params(kwargs, message):
 def run_rtl(dut, faces, inputs, state=MIXED_STATE, **kw):
     want = cube_sampler_model(dut.params, inputs, state, faces)
     return run_cycle_check(MapHarness(dut, cube_banks(faces), state), inputs, want, **kw)
+
+
+@pytest.mark.parametrize("kwargs", [
+    {},                                                     # F = 8 = Wb: no rounding
+    {"face_size": 16},                                      # 11 bits rounded to 8
+    {"coord_frac": 12, "face_size": 8, "subtexel_bits": 3},
+    {"coord_frac": 6, "face_size": 2},
+])
+def test_rtl_cube_coordinate_every_code(kwargs):
+    """Stage 20 alone (the texel index and weight of one face axis) against the model's
+    ``cube_axis`` for every code of a' the arctan ROM gives, [-1.0, 1.0] in S1.C, and
+    both filter modes: the clamp's compares
+    on a' and the offset-and-round sum (one carry chain) give the model's clamp-then-
+    round."""
+    from amaranth.hdl import Module, Signal, signed
+    from amaranth.sim import Simulator
+
+    p = CubeSamplerParams(**kwargs)
+    C = p.coord_frac
+    a, bilinear = Signal(signed(C + 2)), Signal()
+    m = Module()
+    i0, f = cube_coordinate(m, a, frac=C, size_bits=p.size_bits,
+                            weight_bits=p.weight_bits, bilinear=bilinear, name="s")
+    codes = np.arange(-(1 << C), (1 << C) + 1)
+    got = {}
+
+    async def bench(ctx):
+        for mode in (0, 1):
+            ctx.set(bilinear, mode)
+            rows = []
+            for c in codes:
+                ctx.set(a, int(c))
+                rows.append((ctx.get(i0), ctx.get(f)))
+            got[mode] = np.array(rows, dtype=np.int64)
+
+    sim = Simulator(m)
+    sim.add_testbench(bench)
+    sim.run()
+    for mode in (0, 1):
+        want_i, want_f = cube_axis(p, codes, np.full(codes.size, mode))
+        np.testing.assert_array_equal(got[mode][:, 0], want_i, err_msg=f"index, mode {mode}")
+        np.testing.assert_array_equal(got[mode][:, 1], want_f, err_msg=f"weight, mode {mode}")
 
 
 def test_rtl_cycle_exact_random_and_edges():
