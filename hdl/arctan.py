@@ -66,14 +66,23 @@ class ArctanRom(wiring.Component):
         return m
 
 
-def arctan_stages(m, pipe: StallPipeline, a, p: ArctanParams, *, prefix="atan"):
+def arctan_stages(m, pipe: StallPipeline, a, p: ArctanParams, *, prefix="atan",
+                  address_register=False):
     """The ROM's datapath inside another unit's pipeline.
 
     Takes ``a`` (signed, F + 2 bits) at stage 0 and returns the registered ``(y, clamped)``
-    of stage ``ARCTAN_LATENCY``; the caller delays its side data by the same count with
-    ``pipe.delay``. The table is ``pipe.rom(..., name=prefix + "_table")`` and the
-    product ``pipe.mul(..., name=prefix + "_prod4")``: ECP5 primitives when ``pipe`` was
-    built with an ECP5 platform (``hdl/ecp5.py``), otherwise their behavioural twins.
+    of stage ``ARCTAN_LATENCY`` (``ARCTAN_LATENCY + 1`` with ``address_register``); the
+    caller delays its side data by the same count with ``pipe.delay``.
+
+    ``address_register``: stage 1 registers |a| and the clamp flag, and the table's
+    address is one LUT from those registers (the clamp), instead of stage 1's sign,
+    negation, clamp test and clamp, five LUTs, then the route to the block RAM's address
+    port (the cube sampler's limit in the pipeline, 5.40 ns at 943f4b3, and into u1,
+    5.11 ns at 139dbcd); a clock more of latency, the same bits.
+
+    The table is ``pipe.rom(..., name=prefix + "_table")`` and the product
+    ``pipe.mul(..., name=prefix + "_prod4")``: ECP5 primitives when ``pipe`` was built
+    with an ECP5 platform (``hdl/ecp5.py``), otherwise their behavioural twins.
     """
     F, T, W = p.frac, p.t_bits, p.width
     if len(a) != W:
@@ -93,12 +102,20 @@ def arctan_stages(m, pipe: StallPipeline, a, p: ArctanParams, *, prefix="atan"):
     over0 = Signal(name=f"{prefix}_over0")
     m.d.comb += over0.eq(Mux(neg0, ~a[F], a[F] & (a[:F] != 0)))
     u0 = Signal(unsigned(F + 1), name=f"{prefix}_u0")  # in [0, 2**F]
-    m.d.comb += u0.eq(Mux(over0, p.one, mag0))
+    if address_register:
+        # 1: the magnitude and the clamp flag registered apart (the flag's OR of F bits
+        # and the negation side by side); 1a: u = min(|a|, 1.0), one LUT from them, is
+        # the table's address and the register u1
+        mag1, over1 = reg(mag0, "mag1"), reg(over0, "over1")
+        m.d.comb += u0.eq(Mux(over1, p.one, mag1))
+        neg1, clamped1 = reg(reg(neg0, "neg1"), "neg1a"), reg(over1, "clamped1")
+    else:
+        m.d.comb += u0.eq(Mux(over0, p.one, mag0))
+        neg1, clamped1 = reg(neg0, "neg1"), reg(over0, "clamped1")
     u1 = reg(u0, "u1")
-    neg1, clamped1 = reg(neg0, "neg1"), reg(over0, "clamped1")
     # 2: ROM row idx = u >> T in [0, 2**K] (u = 1.0 reads row 2**K): its address
     # register is stage 1 (as u1), its data register stage 2 (pipe.rom: on ECP5 the
-    # block RAM's own output register)
+    # block RAM's own output register); a clock later with address_register
     c0, d = p.table
     tab2 = pipe.rom([int(x) | int(y) << p.c0_bits for x, y in zip(c0, d, strict=True)],
                     u0[T:], name=f"{prefix}_table",

@@ -17,9 +17,13 @@ from model.cube_sampler import BLACK, CubeSamplerParams
 
 __all__ = ["CUBE_SAMPLER_LATENCY", "CubeSampler", "cube_coordinate"]
 
-#: Clocks from the direction to the colour: face selector 14, arctan 5, 1 coordinate,
-#: then the filter (5).
-CUBE_SAMPLER_LATENCY = CUBE_FACE_LATENCY + ARCTAN_LATENCY + 1 + FILTER_STAGES
+#: Clocks of the arctan ROMs here: ``ARCTAN_LATENCY`` and one for the tables' address
+#: register (``arctan_stages(address_register=True)``).
+CUBE_ARCTAN_LATENCY = ARCTAN_LATENCY + 1
+
+#: Clocks from the direction to the colour: face selector 14, arctan 6, 1 coordinate,
+#: then the filter.
+CUBE_SAMPLER_LATENCY = CUBE_FACE_LATENCY + CUBE_ARCTAN_LATENCY + 1 + FILTER_STAGES
 
 
 def cube_coordinate(m, a, *, frac: int, size_bits: int, weight_bits: int, bilinear,
@@ -99,10 +103,11 @@ class CubeSampler(wiring.Component):
         Cat(i >> 1, j >> 1, f), depth 6 (S/2)**2; word r | g << 8 | b << 16
         (``model.cube_sampler.cube_banks``). ``en`` is the pipeline enable.
 
-    Latency 31 clocks: 1-14 the cube-face selector, 15-19 the arctan ROMs (s and t),
-    20 texel coordinate, 21 bank read, 22 x differences, 23-25 x products, 26 x sums,
-    27 y difference, 28-30 y products, 31 y sums, rounding, black for zero or disabled
-    (the filter: ``hdl.texture_sampler.bilinear_fetch``). Throughput one direction per
+    Latency 32 clocks: 1-14 the cube-face selector, 15-20 the arctan ROMs (s and t; their
+    tables' address from a register, ``arctan_stages(address_register=True)``), 21 texel
+    coordinate (one carry chain), 22 bank read, 23 x differences, 24-26 x products,
+    27 x sums, 28 y difference, 29-31 y products, 32 y sums, rounding, black for zero or
+    disabled (the filter: ``hdl.texture_sampler.bilinear_fetch``). Throughput one direction per
     clock when ``o`` is not stalled. (The stage numbers in the code's signal names are
     those from before the face selector, the arctan ROM and the filter were pipelined
     for ECP5: 9, 4 and 5 stages.)
@@ -156,15 +161,17 @@ class CubeSampler(wiring.Component):
             m.d.comb += getattr(cf.i.payload, axis).eq(getattr(pay, name))
         stage9 = CUBE_FACE_LATENCY
 
-        # 15-19: a' = (4/pi) atan(a) of both coordinates
-        sa13, _ = arctan_stages(m, pipe, cf.o.payload.s, p.atan, prefix="atan_s")
-        ta13, _ = arctan_stages(m, pipe, cf.o.payload.t, p.atan, prefix="atan_t")
-        face13 = pipe.delay(cf.o.payload.face, ARCTAN_LATENCY, name="face")
-        zero13 = pipe.delay(cf.o.payload.zero, ARCTAN_LATENCY, name="zero")
-        stage13 = stage9 + ARCTAN_LATENCY
+        # 15-20: a' = (4/pi) atan(a) of both coordinates
+        sa13, _ = arctan_stages(m, pipe, cf.o.payload.s, p.atan, prefix="atan_s",
+                                address_register=True)
+        ta13, _ = arctan_stages(m, pipe, cf.o.payload.t, p.atan, prefix="atan_t",
+                                address_register=True)
+        face13 = pipe.delay(cf.o.payload.face, CUBE_ARCTAN_LATENCY, name="face")
+        zero13 = pipe.delay(cf.o.payload.zero, CUBE_ARCTAN_LATENCY, name="zero")
+        stage13 = stage9 + CUBE_ARCTAN_LATENCY
         bilinear13 = pipe.delay(mat.bilinear, stage13, name="bilinear")
 
-        # 20: texel coordinates on the face, clamped to its edges
+        # 21: texel coordinates on the face, clamped to its edges
         iu, fu = cube_coordinate(m, sa13, frac=p.coord_frac, size_bits=p.size_bits,
                                  weight_bits=W, bilinear=bilinear13, name="s")
         jv, fv = cube_coordinate(m, ta13, frac=p.coord_frac, size_bits=p.size_bits,
@@ -173,8 +180,8 @@ class CubeSampler(wiring.Component):
         fx14, fy14 = pipe.reg(fu, name="fx14"), pipe.reg(fv, name="fy14")
         face14 = pipe.reg(face13, name="face14")
 
-        # 21-30: read (faces stacked: the face is the top address bits) and filter;
-        # 31: round (S >= 0: half up is ties away from zero; the filter adds the half),
+        # 22-31: read (faces stacked: the face is the top address bits) and filter;
+        # 32: round (S >= 0: half up is ties away from zero; the filter adds the half),
         # black for zero/disabled
         sums = bilinear_fetch(m, pipe, self.banks, i14, j14, fx14, fy14, nx=p.size_bits,
                               ny=p.size_bits, weight_bits=W, high=face14,

@@ -272,7 +272,7 @@ def test_rtl_cycle_exact_random_and_edges():
     face) and 10,000 random directions, every material mode, random stalls; the embedded
     cube-face selector stays in lock step through the stalls."""
     dut = CubeSampler(face_size=16)
-    assert dut.latency == CUBE_SAMPLER_LATENCY == CUBE_FACE_LATENCY + 17 == 31
+    assert dut.latency == CUBE_SAMPLER_LATENCY == CUBE_FACE_LATENCY + 18 == 32
     rng = np.random.default_rng(31)
     faces = random_faces(rng, 16)
     inputs = concat(edge_inputs(dut.params), random_inputs(dut.params, rng, 10_000))
