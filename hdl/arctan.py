@@ -24,6 +24,9 @@ class ArctanRom(wiring.Component):
     frac, segment_bits, guard_bits : int
         See :class:`model.arctan.ArctanParams` (defaults 14, 7, 4): F fraction bits of
         input and output, 2**K interpolation segments over [0, 1], table guard bits.
+    address_register : bool
+        The table's address from registers, a clock more (default False; see
+        :func:`arctan_stages`; the cube sampler's choice).
 
     Members
     -------
@@ -37,16 +40,21 @@ class ArctanRom(wiring.Component):
     Latency 5 clocks (1: sign, magnitude and clamp, and the ROM's address register;
     2: ROM read; 3, 4: multiply, with its operand and product registers; 5: add, round
     and sign, in one carry chain; one carry chain, multiply or read per stage, for a
-    200 MHz ECP5 target); throughput one result per clock when ``o`` is not stalled.
+    200 MHz ECP5 target); 6 with ``address_register`` (1: sign, magnitude and the clamp
+    flag; 1a: the clamp, the ROM's address register); throughput one result per clock
+    when ``o`` is not stalled.
     Resources at the defaults: one 12x7 unsigned multiplier (d x t), one 129 x 31-bit ROM
     (3,999 bits: c0 19 bits, d 12 bits), a 16-bit negator, two 26-bit adders side by side.
     """
 
+    #: the default build's (``address_register=False``); an instance has its own
     latency = ARCTAN_LATENCY
 
-    def __init__(self, *, frac=14, segment_bits=7, guard_bits=4):
+    def __init__(self, *, frac=14, segment_bits=7, guard_bits=4, address_register=False):
         self.params = ArctanParams(frac=frac, segment_bits=segment_bits,
                                    guard_bits=guard_bits)
+        self.address_register = bool(address_register)
+        self.latency = ARCTAN_LATENCY + self.address_register
         p = self.params
         self.input_layout = data.StructLayout({"a": signed(p.width)})
         self.output_layout = data.StructLayout({
@@ -61,7 +69,8 @@ class ArctanRom(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         pipe = StallPipeline(m, self.i, self.o, self.latency, platform=platform)
-        y, clamped = arctan_stages(m, pipe, self.i.payload.a, self.params)
+        y, clamped = arctan_stages(m, pipe, self.i.payload.a, self.params,
+                                   address_register=self.address_register)
         m.d.comb += [self.o.payload.y.eq(y), self.o.payload.clamped.eq(clamped)]
         return m
 

@@ -192,10 +192,22 @@ def test_rtl_cycle_exact_other_widths(kwargs):
     run_cycle_check(dut, inputs, arctan_model(p, inputs), seed=4, p_valid=0.9, p_ready=0.5)
 
 
+def test_rtl_cycle_exact_address_register():
+    """The cube sampler's build (the table's address from registers, a clock more)."""
+    dut = ArctanRom(address_register=True)
+    p = dut.params
+    assert dut.latency == 6
+    rng = np.random.default_rng(6)
+    inputs = {"a": np.concatenate([edge_inputs(p)["a"], random_inputs(p, rng, 10_000)["a"]])}
+    res = run_cycle_check(dut, inputs, arctan_model(p, inputs), seed=7)
+    assert res.transfers_out == len(inputs["a"])
+
+
 @pytest.mark.long
-def test_rtl_exhaustive():
-    """All 2^16 codes through the RTL at the default widths (about 30 s)."""
-    dut = ArctanRom()
+@pytest.mark.parametrize("address_register", [False, True])
+def test_rtl_exhaustive(address_register):
+    """All 2^16 codes through the RTL at the default widths (about 30 s each)."""
+    dut = ArctanRom(address_register=address_register)
     p = dut.params
     inputs = exhaustive_inputs(p)
     res = run_cycle_check(dut, inputs, arctan_model(p, inputs), seed=5,
