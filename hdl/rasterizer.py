@@ -33,16 +33,20 @@ class _Control:
     Registers: ``q_valid`` (the entry register holds a record), ``busy`` (the stepper
     holds a row), ``last`` (it is the record's last row), ``lo`` (``~busy | last``: the
     stepper's next load comes from the entry register),
-    ``r_valid`` (the row stage holds a row; ``r_empty``, shared, says it has no pixel),
+    ``r_valid`` (the row stage holds a row), ``r_empty`` (that row has no pixel),
     ``active`` (the emitter holds a fragment), ``efree`` (``~active`` or that fragment
     is its span's last), ``s_valid`` (the skid register holds a fragment that ``o`` did
-    not take), and two registered products, ``take`` (``~s_valid & efree``: the emitter
-    loads the row stage's span) and ``nbr`` (``~busy | ~r_valid``), so that every
-    enable is one LUT of registers."""
+    not take), and four registered products, ``take`` (``~s_valid & efree``: the
+    emitter loads the row stage's span), ``nbr`` (``~busy | ~r_valid``), ``q_lo``
+    (``~q_valid | lo``) and ``q_nbr`` (``~q_valid | nbr``), so that every enable is one
+    LUT of registers: ``i.ready`` = ``~q_valid | lo & (nbr | r_empty | take)`` is
+    ``q_lo & (q_nbr | r_empty | take)``. (With ``r_empty`` one shared register and
+    ``i.ready`` two LUTs of it, that was the stage's limit at c42671b: 9.48 ns, 8.54 of
+    it routing, router2.)"""
 
     #: the registers of a copy (:meth:`Rasterizer.control_copies`)
-    REGISTERS = ("q_valid", "busy", "last", "lo", "r_valid", "active", "efree", "s_valid",
-                 "take", "nbr")
+    REGISTERS = ("q_valid", "busy", "last", "lo", "r_valid", "r_empty", "active", "efree",
+                 "s_valid", "take", "nbr", "q_lo", "q_nbr")
 
     def __init__(self, g: str):
         self.g = g
@@ -51,11 +55,14 @@ class _Control:
         self.last = Signal(name=f"{g}_last_row")
         self.lo = Signal(name=f"{g}_last_or_idle", init=1)
         self.r_valid = Signal(name=f"{g}_row_valid")
+        self.r_empty = Signal(name=f"{g}_row_empty")
         self.active = Signal(name=f"{g}_active")
         self.efree = Signal(name=f"{g}_emitter_free", init=1)
         self.s_valid = Signal(name=f"{g}_skid_valid")
         self.take = Signal(name=f"{g}_take", init=1)
         self.nbr = Signal(name=f"{g}_no_row", init=1)
+        self.q_lo = Signal(name=f"{g}_entry_free_or_lo", init=1)
+        self.q_nbr = Signal(name=f"{g}_entry_free_or_no_row", init=1)
         #: the emitter's fragment leaves it (to ``o`` or to the skid register)
         self.e_go = Signal(name=f"{g}_e_go")
         #: the row stage loads the stepper's row
@@ -67,40 +74,46 @@ class _Control:
         #: ``i.ready``: the entry register loads from ``i``
         self.q_en = Signal(name=f"{g}_entry_en")
 
-    def wire(self, m: Module, r_empty):
-        self.r_empty = r_empty
+    def wire(self, m: Module):
         m.d.comb += [
             self.e_go.eq(~self.s_valid),
-            self.r_free.eq(~self.r_valid | r_empty | self.take),
-            self.st_en.eq(self.nbr | r_empty | self.take),  # ~busy | r_free
+            self.r_free.eq(~self.r_valid | self.r_empty | self.take),
+            self.st_en.eq(self.nbr | self.r_empty | self.take),  # ~busy | r_free
             self.load.eq(self.st_en & self.lo),
-            self.q_en.eq(~self.q_valid | self.load),
+            self.q_en.eq(self.q_lo & (self.q_nbr | self.r_empty | self.take)),
         ]
 
-    def update(self, m, *, i_valid, q_rows, last_load, last_step, rem_zero, cnt_one,
-               o_ready):
+    def update(self, m, *, i_valid, q_rows, last_load, last_step, row_empty, rem_zero,
+               cnt_one, o_ready):
         g = self.g
         load_busy = self.q_valid & q_rows
+        q_valid_n = Signal(name=f"{g}_entry_valid_next")
         busy_n = Signal(name=f"{g}_busy_next")
+        lo_n = Signal(name=f"{g}_last_or_idle_next")
         r_valid_n = Signal(name=f"{g}_row_valid_next")
         efree_n = Signal(name=f"{g}_emitter_free_next")
         s_valid_n = Signal(name=f"{g}_skid_valid_next")
+        nbr_n = Signal(name=f"{g}_no_row_next")
         m.d.comb += [
+            q_valid_n.eq(Mux(self.q_en, i_valid, self.q_valid)),
             busy_n.eq(Mux(self.load, load_busy, self.busy)),
+            lo_n.eq(Mux(self.st_en, Mux(self.lo, ~load_busy | last_load, last_step),
+                        self.lo)),
             r_valid_n.eq(Mux(self.r_free, self.busy, self.r_valid)),
             efree_n.eq(Mux(self.e_go, Mux(self.efree, ~self.r_valid | self.r_empty | rem_zero,
                                           cnt_one), self.efree)),
             s_valid_n.eq((self.s_valid | self.active) & ~o_ready),
+            nbr_n.eq(~busy_n | ~r_valid_n),
         ]
-        m.d.sync += [self.q_valid.eq(Mux(self.q_en, i_valid, self.q_valid)),
-                     self.busy.eq(busy_n), self.r_valid.eq(r_valid_n),
-                     self.efree.eq(efree_n), self.s_valid.eq(s_valid_n),
-                     self.take.eq(~s_valid_n & efree_n), self.nbr.eq(~busy_n | ~r_valid_n)]
+        m.d.sync += [self.q_valid.eq(q_valid_n), self.busy.eq(busy_n), self.lo.eq(lo_n),
+                     self.r_valid.eq(r_valid_n), self.efree.eq(efree_n),
+                     self.s_valid.eq(s_valid_n), self.take.eq(~s_valid_n & efree_n),
+                     self.nbr.eq(nbr_n), self.q_lo.eq(~q_valid_n | lo_n),
+                     self.q_nbr.eq(~q_valid_n | nbr_n)]
         with m.If(self.st_en):
-            with m.If(self.lo):
-                m.d.sync += [self.last.eq(last_load), self.lo.eq(~load_busy | last_load)]
-            with m.Else():
-                m.d.sync += [self.last.eq(last_step), self.lo.eq(last_step)]
+            m.d.sync += self.last.eq(Mux(self.lo, last_load, last_step))
+        with m.If(self.r_free):
+            m.d.sync += self.r_empty.eq(row_empty)
         with m.If(self.take):
             m.d.sync += self.active.eq(self.r_valid & ~self.r_empty)
 
@@ -238,6 +251,14 @@ class Rasterizer(wiring.Component):
         reachable state all copies of a register hold the same value."""
         return {r: [getattr(c, r) for c in self._ctl.values()] for r in _Control.REGISTERS}
 
+    def products_hold(self):
+        """1 when every copy's registered products equal what they stand for (``take``,
+        ``nbr``, ``q_lo``, ``q_nbr``): true in every reachable state, for a formal
+        check to assert."""
+        return Cat(*((c.take == (~c.s_valid & c.efree)) & (c.nbr == (~c.busy | ~c.r_valid))
+                     & (c.q_lo == (~c.q_valid | c.lo)) & (c.q_nbr == (~c.q_valid | c.nbr))
+                     for c in self._ctl.values())).all()
+
     def elaborate(self, platform):
         m = Module()
         p = self.params
@@ -245,10 +266,9 @@ class Rasterizer(wiring.Component):
         consts = p.constant_formats
         x_max = self.state.x_max
         ip = self.i.payload
-        r_empty = Signal(name="row_empty")  # the row stage's row has no pixel
         ctl = self._ctl
         for c in ctl.values():
-            c.wire(m, r_empty)
+            c.wire(m)
         ce, cs, cc = ctl["edge"], ctl["span"], ctl["const"]
         # -(x_max + 1), signed: x + nxm >= 0 is x > x_max
         nxm = Cat(~x_max, C(1, 1)).as_signed()
@@ -453,7 +473,7 @@ class Rasterizer(wiring.Component):
         r_const = {c: sig(_shape(f), f"row_{c}") for c, f in consts.items()}
         with m.If(cs.r_free):
             m.d.sync += [r_x.eq(Mux(d, a, b)[:PB]), r_rem.eq(diff[:PB]), r_y.eq(y),
-                         r_empty.eq(diff[X]), r_zero.eq(diff[:PB] == 0),
+                         r_zero.eq(diff[:PB] == 0),
                          r_one.eq(diff[:PB] == 1), r_dir.eq(d)]
         with m.If(cc.r_free):
             m.d.sync += [r_const[c].eq(hc[c]) for c in consts]
@@ -506,12 +526,12 @@ class Rasterizer(wiring.Component):
         # ---------------------------------------------------------------- control
         for c in ctl.values():
             c.update(m, i_valid=self.i.valid, q_rows=q_rows, last_load=q_last,
-                     last_step=pre_last, rem_zero=r_zero, cnt_one=ecnt_one,
-                     o_ready=self.o.ready)
+                     last_step=pre_last, row_empty=diff[X], rem_zero=r_zero,
+                     cnt_one=ecnt_one, o_ready=self.o.ready)
         m.d.comb += [
             self.i.ready.eq(ce.q_en),
             self.o.valid.eq(cs.s_valid | cs.active),
-            self.busy.eq(ce.q_valid | ce.busy | (cs.r_valid & ~r_empty) | cs.active
+            self.busy.eq(ce.q_valid | ce.busy | (cs.r_valid & ~cs.r_empty) | cs.active
                          | cs.s_valid),
         ]
         return m
