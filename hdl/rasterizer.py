@@ -10,9 +10,8 @@ from model.rasterizer import PLANES, RasterizerParams
 __all__ = ["RASTERIZER_LATENCY", "Rasterizer"]
 
 #: Clocks from a record's acceptance to its first fragment on ``o`` (when the unit is
-#: idle): the entry register takes the record, the stepper loads it, the row stage its
-#: first row, the emitter the span.
-RASTERIZER_LATENCY = 4
+#: idle): the stepper loads the record, the row stage its first row, the emitter the span.
+RASTERIZER_LATENCY = 3
 
 #: Every group of registers with its own copy of the control state: each plane (its
 #: held record fields, stepper values, row stage, emitter and skid), the edge walk
@@ -30,90 +29,69 @@ class _Control:
     the enables and multiplexer selects of its own group of registers only, and its
     next state is computed from its own registers, so that Yosys keeps the copies).
 
-    Registers: ``q_valid`` (the entry register holds a record), ``busy`` (the stepper
-    holds a row), ``last`` (it is the record's last row), ``lo`` (``~busy | last``: the
-    stepper's next load comes from the entry register),
-    ``r_valid`` (the row stage holds a row), ``r_empty`` (that row has no pixel),
+    Registers: ``busy`` (the stepper holds a row), ``last`` (it is the record's last
+    row), ``lo`` (``~busy | last``: the stepper's next load comes from ``i``),
+    ``r_valid`` (the row stage holds a row; ``r_empty``, shared, says it has no pixel),
     ``active`` (the emitter holds a fragment), ``efree`` (``~active`` or that fragment
     is its span's last), ``s_valid`` (the skid register holds a fragment that ``o`` did
-    not take), and four registered products, ``take`` (``~s_valid & efree``: the
-    emitter loads the row stage's span), ``nbr`` (``~busy | ~r_valid``), ``q_lo``
-    (``~q_valid | lo``) and ``q_nbr`` (``~q_valid | nbr``), so that every enable is one
-    LUT of registers: ``i.ready`` = ``~q_valid | lo & (nbr | r_empty | take)`` is
-    ``q_lo & (q_nbr | r_empty | take)``. (With ``r_empty`` one shared register and
-    ``i.ready`` two LUTs of it, that was the stage's limit at c42671b: 9.48 ns, 8.54 of
-    it routing, router2.)"""
+    not take), and two registered products, ``take`` (``~s_valid & efree``: the emitter
+    loads the row stage's span) and ``nbr`` (``~busy | ~r_valid``), so that every
+    enable is one LUT of registers."""
 
     #: the registers of a copy (:meth:`Rasterizer.control_copies`)
-    REGISTERS = ("q_valid", "busy", "last", "lo", "r_valid", "r_empty", "active", "efree",
-                 "s_valid", "take", "nbr", "q_lo", "q_nbr")
+    REGISTERS = ("busy", "last", "lo", "r_valid", "active", "efree", "s_valid", "take",
+                 "nbr")
 
     def __init__(self, g: str):
         self.g = g
-        self.q_valid = Signal(name=f"{g}_entry_valid")
         self.busy = Signal(name=f"{g}_busy")
         self.last = Signal(name=f"{g}_last_row")
         self.lo = Signal(name=f"{g}_last_or_idle", init=1)
         self.r_valid = Signal(name=f"{g}_row_valid")
-        self.r_empty = Signal(name=f"{g}_row_empty")
         self.active = Signal(name=f"{g}_active")
         self.efree = Signal(name=f"{g}_emitter_free", init=1)
         self.s_valid = Signal(name=f"{g}_skid_valid")
         self.take = Signal(name=f"{g}_take", init=1)
         self.nbr = Signal(name=f"{g}_no_row", init=1)
-        self.q_lo = Signal(name=f"{g}_entry_free_or_lo", init=1)
-        self.q_nbr = Signal(name=f"{g}_entry_free_or_no_row", init=1)
         #: the emitter's fragment leaves it (to ``o`` or to the skid register)
         self.e_go = Signal(name=f"{g}_e_go")
         #: the row stage loads the stepper's row
         self.r_free = Signal(name=f"{g}_row_free")
-        #: the stepper's registers load (a step, or from the entry register when ``lo``)
+        #: the stepper's registers load (a step, or from ``i`` when ``lo``)
         self.st_en = Signal(name=f"{g}_step_en")
-        #: the held record fields load from the entry register
-        self.load = Signal(name=f"{g}_load")
-        #: ``i.ready``: the entry register loads from ``i``
-        self.q_en = Signal(name=f"{g}_entry_en")
+        #: ``i.ready``: the held record fields load
+        self.i_ready = Signal(name=f"{g}_i_ready")
 
-    def wire(self, m: Module):
+    def wire(self, m: Module, r_empty):
+        self.r_empty = r_empty
         m.d.comb += [
             self.e_go.eq(~self.s_valid),
-            self.r_free.eq(~self.r_valid | self.r_empty | self.take),
-            self.st_en.eq(self.nbr | self.r_empty | self.take),  # ~busy | r_free
-            self.load.eq(self.st_en & self.lo),
-            self.q_en.eq(self.q_lo & (self.q_nbr | self.r_empty | self.take)),
+            self.r_free.eq(~self.r_valid | r_empty | self.take),
+            self.st_en.eq(self.nbr | r_empty | self.take),  # ~busy | r_free
+            self.i_ready.eq(self.st_en & self.lo),
         ]
 
-    def update(self, m, *, i_valid, q_rows, last_load, last_step, row_empty, rem_zero,
-               cnt_one, o_ready):
+    def update(self, m, *, load_busy, last_load, last_step, rem_zero, cnt_one, o_ready):
         g = self.g
-        load_busy = self.q_valid & q_rows
-        q_valid_n = Signal(name=f"{g}_entry_valid_next")
         busy_n = Signal(name=f"{g}_busy_next")
-        lo_n = Signal(name=f"{g}_last_or_idle_next")
         r_valid_n = Signal(name=f"{g}_row_valid_next")
         efree_n = Signal(name=f"{g}_emitter_free_next")
         s_valid_n = Signal(name=f"{g}_skid_valid_next")
-        nbr_n = Signal(name=f"{g}_no_row_next")
         m.d.comb += [
-            q_valid_n.eq(Mux(self.q_en, i_valid, self.q_valid)),
-            busy_n.eq(Mux(self.load, load_busy, self.busy)),
-            lo_n.eq(Mux(self.st_en, Mux(self.lo, ~load_busy | last_load, last_step),
-                        self.lo)),
+            busy_n.eq(Mux(self.i_ready, load_busy, self.busy)),
             r_valid_n.eq(Mux(self.r_free, self.busy, self.r_valid)),
             efree_n.eq(Mux(self.e_go, Mux(self.efree, ~self.r_valid | self.r_empty | rem_zero,
                                           cnt_one), self.efree)),
             s_valid_n.eq((self.s_valid | self.active) & ~o_ready),
-            nbr_n.eq(~busy_n | ~r_valid_n),
         ]
-        m.d.sync += [self.q_valid.eq(q_valid_n), self.busy.eq(busy_n), self.lo.eq(lo_n),
-                     self.r_valid.eq(r_valid_n), self.efree.eq(efree_n),
-                     self.s_valid.eq(s_valid_n), self.take.eq(~s_valid_n & efree_n),
-                     self.nbr.eq(nbr_n), self.q_lo.eq(~q_valid_n | lo_n),
-                     self.q_nbr.eq(~q_valid_n | nbr_n)]
+        m.d.sync += [self.busy.eq(busy_n), self.r_valid.eq(r_valid_n),
+                     self.efree.eq(efree_n), self.s_valid.eq(s_valid_n),
+                     self.take.eq(~s_valid_n & efree_n), self.nbr.eq(~busy_n | ~r_valid_n)]
         with m.If(self.st_en):
-            m.d.sync += self.last.eq(Mux(self.lo, last_load, last_step))
-        with m.If(self.r_free):
-            m.d.sync += self.r_empty.eq(row_empty)
+            with m.If(self.lo):
+                m.d.sync += [self.last.eq(last_load), self.lo.eq(~load_busy | last_load)]
+            with m.Else():
+                m.d.sync += [self.last.eq(last_step), self.lo.eq(last_step)]
         with m.If(self.take):
             m.d.sync += self.active.eq(self.r_valid & ~self.r_empty)
 
@@ -153,15 +131,8 @@ class Rasterizer(wiring.Component):
         the top frag_bits of its accumulator, signed(frag_bits) (q = q_hat 2**(F-2),
         others V_norm 2**(F-2)); ``a00 .. a21``, ``material`` of its triangle.
 
-    Structure: five registered stages, each moving when the next one is free.
+    Structure: four registered stages, each moving when the next one is free.
 
-    * The *entry register* holds one accepted record, and what the stepper's load
-      decodes from it: the record has rows, its first row is its last, the next is, the
-      first half's row count and short edge, the long edge's first two terms (e + m,
-      then e + 2m or e + m + md) and its first carry. So the stepper loads from
-      registers, and the control copies' next state is a LUT of registers (decoded
-      from ``i`` into the 22 copies, the row counts were the stage's limit at
-      943f4b3). Each group's part loads with its own copy's enable.
     * The *stepper* holds one row of the current record: y, the rows left in the
       half, and per edge (long, and the upper or lower short edge) its x, x - x_max - 1
       (whose sign is ``x > x_max``) and the Bresenham term t = e + m (whose sign gives
@@ -191,35 +162,31 @@ class Rasterizer(wiring.Component):
     is held in 22 identical copies (``_Control``, :data:`GROUPS`): one per plane (about
     500 flip-flops each), one each for the edge walk, its held record fields, the
     span's position and the triangle's constants; each copy's next state is computed
-    from its own registers, so Yosys keeps them apart. What all copies share (the entry
-    register's decoded flags, ``i.valid``, the span's "empty", "one pixel" and "two
-    pixels" flags, the next row's "last", the long edge's next carry, ``o.ready``) is
-    broadcast to them. The
+    from its own registers, so Yosys keeps them apart. What all copies share (the row
+    decode of ``i``, the span's "empty", "one pixel" and "two pixels" flags, the next
+    row's "last", the long edge's next carry, ``o.ready``) is broadcast to them. The
     longest carry chain between two registers is one 40-bit adder (a plane step, after
     a 2-input multiplexer), or one 33-bit DDA term (two in series, overlapping as they
     ripple, for the long edge's second row when a record loads).
-    ``i.ready`` is high when the entry register is empty or the stepper takes its record
-    (when the stepper is idle or leaves the record's last row), so a record waits in it
-    while the previous triangle is walked, and is taken without a gap.
+    ``i.ready`` is high when the stepper is idle or leaves the record's last row, so a
+    record is accepted while the emitter still works on the previous triangle.
 
     Throughput: one fragment per clock while spans are non-empty: no clock is lost per
     covered pixel, per row or per triangle. Overhead: one clock per row with no covered
     pixel (inside or clamped off screen), hidden when the emitter is busy with an
-    earlier span; and the first fragment of a record comes ``latency`` = 4 clocks after
+    earlier span; and the first fragment of a record comes ``latency`` = 3 clocks after
     it is accepted when the unit was idle. Measured by ``accuracy()``
     ("throughput_test") with the cycle model. ``i.ready`` and ``o.valid`` depend on
     registers only (not on ``o.ready``).
 
-    Resources at the defaults: no multiplier, no ROM; per plane 17 x 40 bits of
-    flip-flops (the entry register's edge, col, step, dy, inc0, inc1; held step, dy,
-    inc0, inc1; the stepper's edge and column values; the row stage's two start values
-    and step; the emitter's value and step) and the skid's frag_bits; 54 40-bit adders
-    (per plane: span, long edge, clip column; inc0/inc1 come precomputed).
-    ``stage_rasterizer`` (``python -m hdl.synth --unit stage_rasterizer --speeds 8
-    --seeds 2,3``, ports on the harness's registers) at 943f4b3, before the entry
-    register: 6,107 LUT4, 1,312 CCU2C, 15,278 FF, 152.2 and 149.0 MHz at grade 8, limited
-    by the record's row counts, decoded with ``i.valid`` into the 22 control copies
-    (5.3 ns of 6.6 routing).
+    Resources at the defaults: no multiplier, no ROM; per plane 11 x 40 bits of
+    flip-flops (held step, dy, inc0, inc1; the stepper's edge and column values; the
+    row stage's two start values and step; the emitter's value and step) and the skid's
+    frag_bits; 54 40-bit adders (per plane: span, long edge, clip column; inc0/inc1 come
+    precomputed). ``stage_rasterizer`` (``python -m hdl.synth --unit stage_rasterizer
+    --speeds 8 --seeds 2,3``, ports on the harness's registers) at 943f4b3: 6,107 LUT4,
+    1,312 CCU2C, 15,278 FF, 152.2 and 149.0 MHz at grade 8, limited by the record's row
+    counts, decoded with ``i.valid`` into the 22 control copies (5.3 ns of 6.6 routing).
     """
 
     latency = RASTERIZER_LATENCY
@@ -251,14 +218,6 @@ class Rasterizer(wiring.Component):
         reachable state all copies of a register hold the same value."""
         return {r: [getattr(c, r) for c in self._ctl.values()] for r in _Control.REGISTERS}
 
-    def products_hold(self):
-        """1 when every copy's registered products equal what they stand for (``take``,
-        ``nbr``, ``q_lo``, ``q_nbr``): true in every reachable state, for a formal
-        check to assert."""
-        return Cat(*((c.take == (~c.s_valid & c.efree)) & (c.nbr == (~c.busy | ~c.r_valid))
-                     & (c.q_lo == (~c.q_valid | c.lo)) & (c.q_nbr == (~c.q_valid | c.nbr))
-                     for c in self._ctl.values())).all()
-
     def elaborate(self, platform):
         m = Module()
         p = self.params
@@ -266,9 +225,10 @@ class Rasterizer(wiring.Component):
         consts = p.constant_formats
         x_max = self.state.x_max
         ip = self.i.payload
+        r_empty = Signal(name="row_empty")  # the row stage's row has no pixel
         ctl = self._ctl
         for c in ctl.values():
-            c.wire(m)
+            c.wire(m, r_empty)
         ce, cs, cc = ctl["edge"], ctl["span"], ctl["const"]
         # -(x_max + 1), signed: x + nxm >= 0 is x > x_max
         nxm = Cat(~x_max, C(1, 1)).as_signed()
@@ -314,26 +274,13 @@ class Rasterizer(wiring.Component):
         # copies it was the stage's limit (8931743, seed 2: 6.82 ns, 4.60 of it routing)
         tl2 = sig(signed(E + 1), "t_long_ahead")
 
-        # ------------------------------------------------------- entry register
-        # The record as accepted, with what the stepper's load takes from it already
-        # decoded (the first row's counts and flags, the edges' first terms, the first
-        # half's short edge): the stepper loads from registers only. Each group's part
-        # loads with its own copy's enable. Decoded out of ``i`` into the 22 copies'
-        # state, the row counts were the stage's limit (943f4b3: 6.57 ns, 5.27 routing).
-        q = {}
-
-        def entry(group, name, value, shape=None):
-            r = sig(value.shape() if shape is None else shape, f"in_{name}")
-            with m.If(ctl[group].q_en):
-                m.d.sync += r.eq(value)
-            q[name] = r
-            return r
-
-        def kp1(k):
-            return (k + 1)[:X].as_signed()
-
+        # the record's first row, from i
         has_upper = ip.rows_upper != 0
         rl_in = ip.rows_lower
+        load_busy = self.i.valid & (has_upper | (rl_in != 0))
+        last_load = Mux(has_upper, (ip.rows_upper == 1) & (rl_in == 0), rl_in == 1)
+        pre_last_load = Mux(has_upper, Mux(ip.rows_upper == 1, rl_in == 1,
+                                           (ip.rows_upper == 2) & (rl_in == 0)), rl_in == 2)
         tl_in = sig(signed(E + 1), "t_long_in")
         gl_in = sig(signed(X + 1), "g_long_in")
         tu_in, tb_in = sig(signed(E + 1), "t_upper_in"), sig(signed(E + 1), "t_lower_in")
@@ -346,44 +293,10 @@ class Rasterizer(wiring.Component):
         # each one carry chain behind tl_in's (whose low bits they take as they ripple)
         tl2_m, tl2_md = sig(signed(E + 1), "t_long_in_m"), sig(signed(E + 1), "t_long_in_md")
         m.d.comb += [tl2_m.eq(tl_in + ip.l_m), tl2_md.eq(tl_in + ip.l_md)]
-        # the control's flags: the record has rows, its first row is its last
-        q_rows = entry("edge", "rows", has_upper | (rl_in != 0), 1)
-        q_last = entry("edge", "last", Mux(has_upper, (ip.rows_upper == 1) & (rl_in == 0),
-                                           rl_in == 1), 1)
-        q_carry = entry("edge", "carry", carry_in, 1)
-        # the stepper's first row
-        for name, value, shape in (
-                ("y_start", ip.y_start, None), ("lower", ~has_upper, 1),
-                ("left", Mux(has_upper, ip.rows_upper, rl_in), unsigned(p.row_bits)),
-                ("sw", has_upper & (ip.rows_upper == 1), 1),
-                ("pre_last", Mux(has_upper, Mux(ip.rows_upper == 1, rl_in == 1,
-                                                (ip.rows_upper == 2) & (rl_in == 0)),
-                                 rl_in == 2), 1),
-                ("l_x", ip.l_x, None), ("gl", gl_in, None), ("tl", tl_in, None),
-                ("tl2", Mux(carry_in, tl2_md, tl2_m), signed(E + 1)),
-                ("xs", Mux(has_upper, ip.u_x, ip.b_x), signed(X)),
-                ("gs", Mux(has_upper, gu_in, gb_in), signed(X + 1)),
-                ("ts", Mux(has_upper, tu_in, tb_in), signed(E + 1)),
-                ("sk", Mux(has_upper, ip.u_k, ip.b_k), signed(X)),
-                ("skp1", Mux(has_upper, kp1(ip.u_k), kp1(ip.b_k)), signed(X)),
-                ("sm", Mux(has_upper, ip.u_m, ip.b_m), signed(E)),
-                ("smd", Mux(has_upper, ip.u_md, ip.b_md), signed(E))):
-            entry("edge", name, value, shape)
-        # the record's held fields
-        for name, value, shape in (
-                ("l_k", ip.l_k, None), ("l_kp1", kp1(ip.l_k), signed(X)),
-                ("l_m", ip.l_m, None), ("l_md", ip.l_md, None),
-                ("b_k", ip.b_k, None), ("b_kp1", kp1(ip.b_k), signed(X)),
-                ("b_m", ip.b_m, None), ("b_md", ip.b_md, None), ("b_x", ip.b_x, None),
-                ("b_g", gb_in, None), ("b_t", tb_in, None),
-                ("rows_lower", rl_in, unsigned(p.row_bits)), ("rl_is0", rl_in == 0, 1),
-                ("rl_is1", rl_in == 1, 1), ("rl_is2", rl_in == 2, 1), ("dir", ip.dir, 1)):
-            entry("erec", name, value, shape)
-        for pl in PLANES:
-            for f in ("edge", "col", "step", "dy", "inc0", "inc1"):
-                entry(pl, f"{pl}_{f}", ip[f"{pl}_{f}"])
-        for c in consts:
-            entry("const", c, ip[c])
+        tl2_in = Mux(carry_in, tl2_md, tl2_m)
+
+        def kp1(k):
+            return (k + 1)[:X].as_signed()
 
         # one row down: each edge's registers step by k or k + 1 (the carry, a sign bit)
         # (x steps by this row's carry, c = ~t[E]; the term given, t, by its own sign:
@@ -403,23 +316,34 @@ class Rasterizer(wiring.Component):
         xs_n, gs_n, ts_n = dda(xs, gs, ~ts[E], ts, sk, skp1, sm, smd, "short")
         left_is2 = left == 2
 
-        with m.If(ctl["erec"].load):
-            m.d.sync += [h[k].eq(q[k]) for k in h]
+        with m.If(ctl["erec"].i_ready):
+            m.d.sync += [
+                h["l_k"].eq(ip.l_k), h["l_kp1"].eq(kp1(ip.l_k)), h["l_m"].eq(ip.l_m),
+                h["l_md"].eq(ip.l_md), h["b_k"].eq(ip.b_k), h["b_kp1"].eq(kp1(ip.b_k)),
+                h["b_m"].eq(ip.b_m), h["b_md"].eq(ip.b_md), h["b_x"].eq(ip.b_x),
+                h["b_g"].eq(gb_in), h["b_t"].eq(tb_in), h["rows_lower"].eq(rl_in),
+                h["rl_is0"].eq(rl_in == 0), h["rl_is1"].eq(rl_in == 1),
+                h["rl_is2"].eq(rl_in == 2), h["dir"].eq(ip.dir),
+            ]
         for pl in PLANES:
-            with m.If(ctl[pl].load):
-                m.d.sync += [hp[pl][f].eq(q[f"{pl}_{f}"]) for f in hp[pl]]
-        with m.If(cc.load):
-            m.d.sync += [hc[c].eq(q[c]) for c in consts]
+            with m.If(ctl[pl].i_ready):
+                m.d.sync += [hp[pl][f].eq(ip[f"{pl}_{f}"]) for f in hp[pl]]
+        with m.If(cc.i_ready):
+            m.d.sync += [hc[c].eq(ip[c]) for c in consts]
 
         with m.If(ce.st_en):
-            with m.If(ce.lo):  # from the entry register (garbage when it is empty:
-                # busy stays low)
+            with m.If(ce.lo):  # from i (garbage when nothing is accepted: busy is low)
                 m.d.sync += [
-                    y.eq(q["y_start"]), lower.eq(q["lower"]), left.eq(q["left"]),
-                    sw.eq(q["sw"]), pre_last.eq(q["pre_last"]), xl.eq(q["l_x"]),
-                    gl.eq(q["gl"]), tl.eq(q["tl"]), tl2.eq(q["tl2"]), xs.eq(q["xs"]),
-                    gs.eq(q["gs"]), ts.eq(q["ts"]), sk.eq(q["sk"]), skp1.eq(q["skp1"]),
-                    sm.eq(q["sm"]), smd.eq(q["smd"]),
+                    y.eq(ip.y_start), lower.eq(~has_upper),
+                    left.eq(Mux(has_upper, ip.rows_upper, rl_in)),
+                    sw.eq(has_upper & (ip.rows_upper == 1)), pre_last.eq(pre_last_load),
+                    xl.eq(ip.l_x), gl.eq(gl_in), tl.eq(tl_in), tl2.eq(tl2_in),
+                    xs.eq(Mux(has_upper, ip.u_x, ip.b_x)), gs.eq(Mux(has_upper, gu_in, gb_in)),
+                    ts.eq(Mux(has_upper, tu_in, tb_in)),
+                    sk.eq(Mux(has_upper, ip.u_k, ip.b_k)),
+                    skp1.eq(Mux(has_upper, kp1(ip.u_k), kp1(ip.b_k))),
+                    sm.eq(Mux(has_upper, ip.u_m, ip.b_m)),
+                    smd.eq(Mux(has_upper, ip.u_md, ip.b_md)),
                 ]
             with m.Else():  # one row down (this is not the record's last row)
                 m.d.sync += [y.eq(y + 1), xl.eq(xl_n), gl.eq(gl_n), tl.eq(tl2),
@@ -439,8 +363,8 @@ class Rasterizer(wiring.Component):
             c = ctl[pl]
             with m.If(c.st_en):
                 with m.If(c.lo):
-                    m.d.sync += [acc_e[pl].eq(q[f"{pl}_edge"]), acc_c[pl].eq(q[f"{pl}_col"]),
-                                 carry[pl].eq(q_carry)]
+                    m.d.sync += [acc_e[pl].eq(ip[f"{pl}_edge"]), acc_c[pl].eq(ip[f"{pl}_col"]),
+                                 carry[pl].eq(carry_in)]
                 with m.Else():
                     inc = Mux(carry[pl], hp[pl]["inc1"], hp[pl]["inc0"])
                     m.d.sync += [acc_e[pl].eq(acc_e[pl] + inc),  # wraps at A bits
@@ -473,7 +397,7 @@ class Rasterizer(wiring.Component):
         r_const = {c: sig(_shape(f), f"row_{c}") for c, f in consts.items()}
         with m.If(cs.r_free):
             m.d.sync += [r_x.eq(Mux(d, a, b)[:PB]), r_rem.eq(diff[:PB]), r_y.eq(y),
-                         r_zero.eq(diff[:PB] == 0),
+                         r_empty.eq(diff[X]), r_zero.eq(diff[:PB] == 0),
                          r_one.eq(diff[:PB] == 1), r_dir.eq(d)]
         with m.If(cc.r_free):
             m.d.sync += [r_const[c].eq(hc[c]) for c in consts]
@@ -525,13 +449,11 @@ class Rasterizer(wiring.Component):
 
         # ---------------------------------------------------------------- control
         for c in ctl.values():
-            c.update(m, i_valid=self.i.valid, q_rows=q_rows, last_load=q_last,
-                     last_step=pre_last, row_empty=diff[X], rem_zero=r_zero,
-                     cnt_one=ecnt_one, o_ready=self.o.ready)
+            c.update(m, load_busy=load_busy, last_load=last_load, last_step=pre_last,
+                     rem_zero=r_zero, cnt_one=ecnt_one, o_ready=self.o.ready)
         m.d.comb += [
-            self.i.ready.eq(ce.q_en),
+            self.i.ready.eq(ce.i_ready),
             self.o.valid.eq(cs.s_valid | cs.active),
-            self.busy.eq(ce.q_valid | ce.busy | (cs.r_valid & ~cs.r_empty) | cs.active
-                         | cs.s_valid),
+            self.busy.eq(ce.busy | (cs.r_valid & ~r_empty) | cs.active | cs.s_valid),
         ]
         return m

@@ -479,13 +479,11 @@ def walk_rows(p: RasterizerParams, records: dict, state: dict) -> dict:
 class RasterizerCycleModel:
     """Clock-by-clock model of ``hdl/rasterizer.py``: handshakes and fragments.
 
-    Five registered stages, each moving when the next one is free (the decisions of a
+    Four registered stages, each moving when the next one is free (the decisions of a
     clock are taken on the registers alone: ``o.ready`` only fills or empties the skid).
 
-    * The *entry register* holds one accepted record (``i.ready`` is high when it is
-      empty or the stepper takes its record).
     * The *stepper* (a :class:`_Walk`) holds one row of the current record, loaded
-      from the entry register; it moves on (steps one row, becomes idle, or loads the
+      straight from the record; it moves on (steps one row, becomes idle, or loads the
       next record) when the row stage is free.
     * The *row stage* holds the next non-empty span (start, fragments left, start
       values, the triangle's steps and constants); it takes the stepper's row when it
@@ -497,10 +495,10 @@ class RasterizerCycleModel:
       it first, and the emitter waits while it is full.
 
     So a covered pixel, a row and a triangle never cost a clock; an empty row costs one
-    stepper clock (hidden while the emitter is busy); a record's first fragment comes 4
-    clocks after it is accepted when the unit was idle; the stepper takes the next
-    record in the clock its last row moves to the row stage, so triangles follow each
-    other without a gap.
+    stepper clock (hidden while the emitter is busy); a record's first fragment comes 3
+    clocks after it is accepted when the unit was idle; the record is accepted in the
+    clock its last row moves to the row stage, so triangles follow each other without a
+    gap.
 
     ``outputs(o_ready)`` gives (o.valid, fragment or None, i.ready) for the current
     clock (none of them depends on ``o_ready``); ``clock(i_valid, record, o_ready)``
@@ -511,7 +509,6 @@ class RasterizerCycleModel:
     def __init__(self, p: RasterizerParams, state: dict):
         self.p = p
         self.x_max = _check_state(p, state)
-        self.entry: dict | None = None  # the entry register's record
         self.walk: _Walk | None = None
         self.row: dict | None = None  # the row stage's span, None when not valid
         self.active = False
@@ -523,8 +520,8 @@ class RasterizerCycleModel:
 
     @property
     def busy(self) -> bool:
-        return bool(self.entry is not None or (self.walk is not None and self.walk.busy)
-                    or self.row is not None or self.active or self.skid is not None)
+        return bool((self.walk is not None and self.walk.busy) or self.row is not None
+                    or self.active or self.skid is not None)
 
     def _fragment(self) -> dict:
         shift = self.p.acc_bits - self.p.frag_bits
@@ -539,9 +536,8 @@ class RasterizerCycleModel:
         e_go = self.skid is None
         take = e_go and (not self.active or self.left == 0)
         r_free = self.row is None or take
-        load = (not busy) or (w.last and r_free)  # the stepper takes the entry's record
-        i_ready = self.entry is None or load
-        return busy, e_go, take, r_free, load, i_ready
+        i_ready = (not busy) or (w.last and r_free)
+        return busy, e_go, take, r_free, i_ready
 
     def outputs(self, o_ready: bool) -> tuple[bool, dict | None, bool]:
         *_, i_ready = self._decide()
@@ -550,7 +546,7 @@ class RasterizerCycleModel:
         return self.active, (self._fragment() if self.active else None), i_ready
 
     def clock(self, i_valid: bool, record: dict | None, o_ready: bool) -> bool:
-        busy, e_go, take, r_free, load, i_ready = self._decide()
+        busy, e_go, take, r_free, i_ready = self._decide()
         w = self.walk
         # skid register
         if self.skid is None:
@@ -581,17 +577,14 @@ class RasterizerCycleModel:
                                 "step": {pl: w.rec[f"{pl}_step"] for pl in PLANES},
                                 "consts": {c: w.rec[c] for c in self.p.constant_formats}}
         # stepper
-        if load and self.entry is not None:
-            self.walk = _Walk(self.p, self.entry, self.x_max)
+        accepted = bool(i_valid and i_ready)
+        if accepted:
+            self.walk = _Walk(self.p, record, self.x_max)
         elif busy and r_free:
             if w.last:
                 w.busy = False
             else:
                 w.advance()
-        # entry register
-        accepted = bool(i_valid and i_ready)
-        if i_ready:
-            self.entry = record if accepted else None
         return accepted
 
 

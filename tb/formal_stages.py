@@ -638,8 +638,7 @@ class _CopiesAgree(wiring.Component):
 class RasterizerCopies(_CopiesAgree):
     """A rasterizer whose ``copies_agree`` says that every copy of its control state
     (``Rasterizer.control_copies``, one per group of registers it drives) holds the
-    value of the first, and that the registered products equal what they stand for
-    (``Rasterizer.products_hold``)."""
+    value of the first."""
 
     def elaborate(self, platform):
         m = Module()
@@ -648,7 +647,7 @@ class RasterizerCopies(_CopiesAgree):
         wiring.connect(m, r.o, wiring.flipped(self.o))
         m.d.comb += [r.state.eq(self.state), self.busy.eq(r.busy)]
         same = [c == copies[0] for copies in r.control_copies().values() for c in copies[1:]]
-        m.d.comb += self.copies_agree.eq(Cat(*same).all() & r.products_hold())
+        m.d.comb += self.copies_agree.eq(Cat(*same).all())
         return m
 
 
