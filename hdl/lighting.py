@@ -460,7 +460,7 @@ class Lighting(wiring.Component):
                 total = Signal(unsigned(ACC_BITS + 1), name=f"accsum{key}{j}45")
                 m.d.comb += total.eq(Mux(first45, init, acc) + tot45[key][j])
                 clamped, _ = saturate(m, total, _ACC, f"accsat{key}{j}45")
-                with m.If(pipe.enable(ACC_BITS) & pipe.valid[44]):
+                with m.If(pipe.en & pipe.valid[44]):
                     m.d.sync += acc.eq(clamped)
                 acc46[key].append(acc)
         # ---- 47: operands, rounded to UQ4.14 and saturated

@@ -6,12 +6,10 @@ clock when the output is not stalled, and when it is, every stage holds. The who
 rule is modelled cycle by cycle in ``model/pipeline.py``.
 
 The enable reaches every register of the unit, and in a big unit that one net is the
-slowest path. With ``group_bits`` the pipeline keeps copies of the enable: every group of
-about that many register bits (in the order they are built, which follows the
-datapath) has its own enable, computed from its own copy of the valid chain, so that
-each net drives one group and Yosys cannot merge the copies (each copy's next state
-reads its own registers). Every copy holds the same values in every reachable state
-(:meth:`StallPipeline.copies_agree`; a formal check asserts it where it is used).
+slowest path. (Copies of the enable, each from its own copy of the valid chain and
+driving its own group of registers, were an option here until the units that needed
+them left the stall rule: the pipeline's credit span and the lighting stage's credits
+below, which need no enable at all.)
 
 ``i.ready`` depends combinationally on ``o.ready`` (no skid buffer); a chain of units
 therefore has one ready path through all of them. That is cheap and exact at unit
@@ -35,7 +33,7 @@ a MULT18X18D used combinationally, its registers in the fabric, even a 5 x 9 one
 Tables: ``pipe.rom`` reads a ROM through a register (on ECP5 the DP16KD's own).
 """
 
-from amaranth.hdl import Cat, Const, Mux, Shape, Signal, Value, ValueCastable
+from amaranth.hdl import Cat, Const, Mux, Signal, Value, ValueCastable
 from amaranth.utils import ceil_log2
 
 from hdl.credit_span import CreditedFIFO
@@ -58,11 +56,6 @@ class StallPipeline:
         The ``platform`` the unit's ``elaborate`` received. It only decides how
         :meth:`mul` is built (``hdl/ecp5.py``: an ECP5 primitive or its behavioural
         twin); behaviour is the same either way.
-    group_bits : int, optional
-        Register bits per copy of the enable (default: one enable for all). The
-        registers of :meth:`reg`, :meth:`mul` (both operands and the product) and
-        :meth:`rom` (the word) fill the groups in the order they are built; a register
-        built around the pipeline takes its enable from :meth:`enable`.
     qualify : int, optional
         A stage index k (into ``valid``): a pipeline whose later stages carry only some
         of its items. Stage k's valid bit is then stage k - 1's AND ``qualifier``, a
@@ -78,15 +71,15 @@ class StallPipeline:
         than ``credits`` items are counted in the unit. The unit drives the valid
         chain's input ``i.valid`` itself (high only for an item it may issue) and
         ``take`` (an item that will leave enters: the count's increment); ``i.ready``
-        is ``credit``. Not with ``group_bits``: with no enable there is nothing to
-        copy.
+        is ``credit``.
 
     Members
     -------
     en : Signal
-        The enable of the first copy; also ``i.ready``. With ``credits``: Const(1).
+        The enable of every register of the pipeline (a register built around it
+        takes this one); also ``i.ready``. With ``credits``: Const(1).
     valid : Signal(latency)
-        The valid bit of each stage (the first copy's).
+        The valid bit of each stage.
     out : the last stage's payload, which the unit drives: ``o.payload``, or with
         ``credits`` the FIFO's input.
     credit, take : Signal, with ``credits`` only (see above); ``count``: the items
@@ -94,38 +87,32 @@ class StallPipeline:
         count: a formal check asserts it).
     """
 
-    def __init__(self, m, i, o, latency: int, *, platform=None, group_bits=None,
-                 qualify=None, credits=None):
+    def __init__(self, m, i, o, latency: int, *, platform=None, qualify=None,
+                 credits=None):
         if latency < 1:
             raise ValueError(f"latency must be at least 1, not {latency}")
-        if group_bits is not None and group_bits < 1:
-            raise ValueError(f"group_bits must be at least 1, not {group_bits}")
         if qualify is not None and not 1 <= qualify < latency:
             raise ValueError(f"qualify must be a stage index in [1, {latency}), "
                              f"not {qualify}")
         if credits is not None and (not isinstance(credits, int) or credits < 1):
             raise ValueError(f"credits must be a positive int, not {credits!r}")
-        if credits is not None and group_bits is not None:
-            raise ValueError("credits and group_bits exclude each other: a pipeline "
-                             "with credits has no enable to copy")
         self.m = m
         self.platform = platform
-        self.latency, self.group_bits, self.qualify = latency, group_bits, qualify
+        self.latency, self.qualify = latency, qualify
         self.credits = credits
         self.qualifier = Signal(name="qualifier") if qualify is not None else None
-        self._i_valid, self._o_ready = i.valid, o.ready
-        self._copies = []
-        self._group_fill = 0
+        self._i_valid = i.valid
         self.valid = Signal(latency, name="valid")
         if credits is None:
             self.en = Signal(name="en")
-            self._new_copy(self.en, self.valid)
+            m.d.comb += self.en.eq(~self.valid[-1] | o.ready)
+            with m.If(self.en):
+                m.d.sync += self.valid.eq(self._shifted(self.valid))
             m.d.comb += [i.ready.eq(self.en), o.valid.eq(self.valid[-1])]
             self.out = getattr(o, "payload", None)  # (a bare valid/ready end has none)
             return
         self.en = Const(1, 1)
         m.d.sync += self.valid.eq(self._shifted(self.valid))
-        self._copies.append((self.en, self.valid))
         self.out = Signal(o.payload.shape(), name="out")
         rule = CreditedFIFO(len(Value.cast(self.out)), credits)
         m.submodules.out_fifo = self.out_fifo = rule.fifo
@@ -134,49 +121,12 @@ class StallPipeline:
         m.d.comb += i.ready.eq(self.credit)
         rule.connect(m, take=self.take, w_valid=self.valid[-1], w_data=self.out, o=o)
 
-    def _new_copy(self, en, valid):
-        """Drive ``en`` and ``valid`` as a copy of the enable and its valid chain,
-        ``en = ~o.valid | o.ready`` from this chain's own last bit, and keep them."""
-        self.m.d.comb += en.eq(~valid[-1] | self._o_ready)
-        with self.m.If(en):
-            self.m.d.sync += valid.eq(self._shifted(valid))
-        self._copies.append((en, valid))
-
     def _shifted(self, valid) -> Value:
         """A valid chain's next value when the pipeline advances."""
         if self.qualify is None:
             return Cat(self._i_valid, valid[:-1])
         q = self.qualify
         return Cat(self._i_valid, valid[:q - 1], valid[q - 1] & self.qualifier, valid[q:-1])
-
-    def enable(self, bits: int) -> Signal:
-        """The enable for ``bits`` more register bits: the current group's copy, or a
-        new copy once the group holds ``group_bits`` (a register is never split)."""
-        if self.group_bits is None:  # (always so with credits)
-            return self.en
-        if self._group_fill and self._group_fill + bits > self.group_bits:
-            k = len(self._copies)
-            self._new_copy(Signal(name=f"en_copy{k}"), Signal(self.latency, name=f"valid_copy{k}"))
-            self._group_fill = 0
-        self._group_fill += bits
-        return self._copies[-1][0]
-
-    def new_group(self) -> None:
-        """Close the current group: the next register takes a new copy of the enable
-        (for a register that must not share its enable net, as copies of one value
-        that Yosys would otherwise merge)."""
-        if self.group_bits is not None and self._group_fill:
-            self._group_fill = self.group_bits
-
-    @property
-    def enable_copies(self) -> int:
-        """How many copies of the enable the pipeline has built so far."""
-        return len(self._copies)
-
-    def copies_agree(self) -> Value:
-        """1 when every copy's valid chain equals the first's (then so do the enables):
-        true in every reachable state, for a formal check to assert."""
-        return Cat(*(v == self.valid for _, v in self._copies[1:]), Const(1, 1)).all()
 
     def reg(self, value, *, name: str, shape=None, keep=False) -> Signal:
         """A register of ``value`` that loads when the pipeline advances.
@@ -190,7 +140,7 @@ class StallPipeline:
         if shape is None:
             shape = value.shape() if isinstance(value, ValueCastable) else Value.cast(value).shape()
         sig = Signal(shape, name=name, attrs={"keep": 1} if keep else {})
-        with self.m.If(self.enable(len(Value.cast(sig)))):
+        with self.m.If(self.en):
             self.m.d.sync += sig.eq(value)
         return sig
 
@@ -207,7 +157,7 @@ class StallPipeline:
         a reset in mid-run, stale words for ``cycles`` clocks, while no valid bit is set
         that could read them."""
         value = Value.cast(value)
-        return registered_delay(self.m, value, cycles, en=self.enable(len(value)), name=name,
+        return registered_delay(self.m, value, cycles, en=self.en, name=name,
                                 platform=self.platform)
 
     def mul(self, a, b, *, name: str, shape=None) -> Signal:
@@ -221,9 +171,7 @@ class StallPipeline:
         logic reads them (the DSP then holds a copy). Operands: at most 18 bits each;
         ``shape``: of the result (default the exact product).
         """
-        na, nb = len(Value.cast(a)), len(Value.cast(b))
-        bits = na + nb + (na + nb if shape is None else Shape.cast(shape).width)
-        return registered_mul(self.m, a, b, en=self.enable(bits), name=name,
+        return registered_mul(self.m, a, b, en=self.en, name=name,
                               platform=self.platform, shape=shape)
 
     def product(self, a, b, *, name: str, stages: int, shape=None) -> Signal:
@@ -297,7 +245,7 @@ class StallPipeline:
         (:func:`hdl.ecp5.registered_rom`). ``contents``: integer codes of ``shape``
         (a plain shape or a struct layout; a struct layout gives a view).
         """
-        return registered_rom(self.m, contents, addr, en=self.enable(Shape.cast(shape).width),
+        return registered_rom(self.m, contents, addr, en=self.en,
                               name=name, shape=shape, platform=self.platform)
 
 

@@ -98,22 +98,19 @@ def test_stall_pipeline_rejects_zero_latency():
         StallPipeline(Module(), dut.i, dut.o, 0)
 
 
-class _Grouped(wiring.Component):
-    """A small unit on a StallPipeline with copies of its enable: ``(x + 1) * 5 + 2``
-    through registers, a product and registers again, a new enable every
-    ``group_bits`` register bits."""
+class _Small(wiring.Component):
+    """A small unit on a StallPipeline: ``(x + 1) * 5 + 2`` through registers, a product
+    and registers again."""
 
     latency = 6
 
-    def __init__(self, group_bits):
-        self.group_bits = group_bits
+    def __init__(self):
         super().__init__({"i": In(stream.Signature(data.StructLayout({"x": unsigned(8)}))),
                           "o": Out(stream.Signature(data.StructLayout({"y": unsigned(13)})))})
 
     def elaborate(self, platform):
         m = Module()
-        self.pipe = pipe = StallPipeline(m, self.i, self.o, self.latency,
-                                         group_bits=self.group_bits)
+        self.pipe = pipe = StallPipeline(m, self.i, self.o, self.latency)
         m.d.comb += self.o.payload.y.eq(_small_datapath(pipe, self.i.payload.x))
         return m
 
@@ -127,33 +124,17 @@ def _small_datapath(pipe, x):
     return pipe.reg(y5, name="y6")
 
 
-@pytest.mark.parametrize("group_bits", [None, 1, 20, 40])
-def test_enable_copies_keep_the_stall_rule(group_bits):
-    """With copies of the enable (every copy from its own valid chain) the unit is the
-    same as with one: every clock against the stall rule, under random gaps and stalls;
-    the copies are built as the groups fill (one register per copy at group_bits=1)."""
-    from amaranth.hdl import Fragment
-    dut = _Grouped(group_bits)
+def test_stall_pipeline_keeps_the_stall_rule():
+    """Every clock against the stall rule, under random gaps and stalls."""
     x = np.arange(256, dtype=np.int64)
-    res = run_cycle_check(dut, {"x": x}, {"y": (x + 1) * 5 + 2}, seed=3, p_valid=0.7,
+    res = run_cycle_check(_Small(), {"x": x}, {"y": (x + 1) * 5 + 2}, seed=3, p_valid=0.7,
                           p_ready=0.6)
     assert res.transfers_out == 256 and res.stalled_cycles > 0
-    # register bits in order: x1 8, x2 9, the product 9 + 3 + 12, y5 13, y6 13
-    want = {None: 1, 1: 5, 20: 4, 40: 3}[group_bits]
-    built = _Grouped(group_bits)
-    Fragment.get(built, None)
-    assert built.pipe.enable_copies == want
-
-
-def test_stall_pipeline_rejects_empty_groups():
-    dut = _Grouped(None)
-    with pytest.raises(ValueError, match="group_bits must be at least 1, not 0"):
-        StallPipeline(Module(), dut.i, dut.o, 3, group_bits=0)
 
 
 @pytest.mark.parametrize("qualify", [0, 6, -1])
 def test_stall_pipeline_rejects_a_qualify_stage_outside_it(qualify):
-    dut = _Grouped(None)
+    dut = _Small()
     want = rf"qualify must be a stage index in \[1, 6\), not {qualify}"
     with pytest.raises(ValueError, match=want):
         StallPipeline(Module(), dut.i, dut.o, 6, qualify=qualify)
@@ -170,7 +151,7 @@ class _RamDelayed(wiring.Component):
 
     def elaborate(self, platform):
         m = Module()
-        pipe = StallPipeline(m, self.i, self.o, self.latency, group_bits=16)
+        pipe = StallPipeline(m, self.i, self.o, self.latency)
         delayed = pipe.ram_delay(self.i.payload.x, self.cycles, name="x_late")
         m.d.comb += self.o.payload.y.eq(pipe.reg(delayed, name="y"))
         return m
@@ -189,7 +170,7 @@ def test_ram_delay_keeps_the_stall_rule(cycles):
 
 
 class _Credited(wiring.Component):
-    """The ``_Grouped`` datapath on a pipeline that never stalls (``credits``): its
+    """The ``_Small`` datapath on a pipeline that never stalls (``credits``): its
     results wait in the output FIFO; the unit takes an item only while it has a credit."""
 
     latency = 6
@@ -224,9 +205,7 @@ def test_credits_never_stall_and_keep_every_item(credits, p_ready):
 
 
 def test_stall_pipeline_rejects_bad_credits():
-    dut = _Grouped(None)
+    dut = _Small()
     for bad in (0, -2, 1.5):
         with pytest.raises(ValueError, match="credits must be a positive int"):
             StallPipeline(Module(), dut.i, dut.o, 3, credits=bad)
-    with pytest.raises(ValueError, match="credits and group_bits exclude each other"):
-        StallPipeline(Module(), dut.i, dut.o, 3, credits=4, group_bits=16)
