@@ -7,10 +7,16 @@ from amaranth.lib.wiring import In, Out
 from hdl.pipeline import StallPipeline
 from model.arctan import ArctanParams
 
-__all__ = ["ARCTAN_LATENCY", "ArctanRom", "arctan_stages"]
+__all__ = ["ARCTAN_LATENCY", "ArctanRom", "arctan_latency", "arctan_stages"]
 
 #: Clocks from ``a`` to ``(y, clamped)`` in :func:`arctan_stages`.
 ARCTAN_LATENCY = 5
+
+
+def arctan_latency(address_register: bool = False) -> int:
+    """Clocks of :func:`arctan_stages` (and :class:`ArctanRom`): ``ARCTAN_LATENCY``, one
+    more with ``address_register``."""
+    return ARCTAN_LATENCY + bool(address_register)
 
 
 class ArctanRom(wiring.Component):
@@ -54,7 +60,7 @@ class ArctanRom(wiring.Component):
         self.params = ArctanParams(frac=frac, segment_bits=segment_bits,
                                    guard_bits=guard_bits)
         self.address_register = bool(address_register)
-        self.latency = ARCTAN_LATENCY + self.address_register
+        self.latency = arctan_latency(self.address_register)
         p = self.params
         self.input_layout = data.StructLayout({"a": signed(p.width)})
         self.output_layout = data.StructLayout({
@@ -80,8 +86,9 @@ def arctan_stages(m, pipe: StallPipeline, a, p: ArctanParams, *, prefix="atan",
     """The ROM's datapath inside another unit's pipeline.
 
     Takes ``a`` (signed, F + 2 bits) at stage 0 and returns the registered ``(y, clamped)``
-    of stage ``ARCTAN_LATENCY`` (``ARCTAN_LATENCY + 1`` with ``address_register``); the
-    caller delays its side data by the same count with ``pipe.delay``.
+    of stage :func:`arctan_latency` (``ARCTAN_LATENCY``, one more with
+    ``address_register``); the caller delays its side data by the same count with
+    ``pipe.delay``.
 
     ``address_register``: stage 1 registers |a| and the clamp flag, and the table's
     address is one LUT from those registers (the clamp), instead of stage 1's sign,

@@ -4,7 +4,7 @@ from amaranth.hdl import Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
-from hdl.arctan import ARCTAN_LATENCY, arctan_stages
+from hdl.arctan import arctan_latency, arctan_stages
 from hdl.cube_face import CUBE_FACE_LATENCY, CubeFaceSelector
 from hdl.pipeline import StallPipeline
 from hdl.texture_sampler import (
@@ -17,9 +17,9 @@ from model.cube_sampler import BLACK, CubeSamplerParams
 
 __all__ = ["CUBE_SAMPLER_LATENCY", "CubeSampler", "cube_coordinate"]
 
-#: Clocks of the arctan ROMs here: ``ARCTAN_LATENCY`` and one for the tables' address
-#: register (``arctan_stages(address_register=True)``).
-CUBE_ARCTAN_LATENCY = ARCTAN_LATENCY + 1
+#: Clocks of the arctan ROMs here, their tables' address from registers
+#: (``arctan_stages(address_register=True)``).
+CUBE_ARCTAN_LATENCY = arctan_latency(address_register=True)
 
 #: Clocks from the direction to the colour: face selector 14, arctan 6, 1 coordinate,
 #: then the filter.

@@ -107,12 +107,12 @@ class StallPipeline:
             self.en = Signal(name="en")
             m.d.comb += self.en.eq(~self.valid[-1] | o.ready)
             with m.If(self.en):
-                m.d.sync += self.valid.eq(self._shifted(self.valid))
+                m.d.sync += self.valid.eq(self._shifted())
             m.d.comb += [i.ready.eq(self.en), o.valid.eq(self.valid[-1])]
             self.out = getattr(o, "payload", None)  # (a bare valid/ready end has none)
             return
         self.en = Const(1, 1)
-        m.d.sync += self.valid.eq(self._shifted(self.valid))
+        m.d.sync += self.valid.eq(self._shifted())
         self.out = Signal(o.payload.shape(), name="out")
         rule = CreditedFIFO(len(Value.cast(self.out)), credits)
         m.submodules.out_fifo = self.out_fifo = rule.fifo
@@ -121,8 +121,9 @@ class StallPipeline:
         m.d.comb += i.ready.eq(self.credit)
         rule.connect(m, take=self.take, w_valid=self.valid[-1], w_data=self.out, o=o)
 
-    def _shifted(self, valid) -> Value:
-        """A valid chain's next value when the pipeline advances."""
+    def _shifted(self) -> Value:
+        """The valid chain's next value when the pipeline advances."""
+        valid = self.valid
         if self.qualify is None:
             return Cat(self._i_valid, valid[:-1])
         q = self.qualify

@@ -231,11 +231,11 @@ def run_rtl(dut, faces, inputs, state=MIXED_STATE, **kw):
     {"coord_frac": 6, "face_size": 2},
 ])
 def test_rtl_cube_coordinate_every_code(kwargs):
-    """Stage 20 alone (the texel index and weight of one face axis) against the model's
-    ``cube_axis`` for every code of a' the arctan ROM gives, [-1.0, 1.0] in S1.C, and
-    both filter modes: the clamp's compares
-    on a' and the offset-and-round sum (one carry chain) give the model's clamp-then-
-    round."""
+    """The texel coordinate alone (``cube_coordinate``: the index and weight of one
+    face axis, stage 21) against the model's ``cube_axis`` for every code of a' the
+    arctan ROM gives, [-1.0, 1.0] in S1.C, and both filter modes: the clamp's compares
+    on a' and the offset-and-round sum (one carry chain) give the model's
+    clamp-then-round."""
     from amaranth.hdl import Module, Signal, signed
     from amaranth.sim import Simulator
 

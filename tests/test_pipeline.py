@@ -110,7 +110,7 @@ class _Small(wiring.Component):
 
     def elaborate(self, platform):
         m = Module()
-        self.pipe = pipe = StallPipeline(m, self.i, self.o, self.latency)
+        pipe = StallPipeline(m, self.i, self.o, self.latency)
         m.d.comb += self.o.payload.y.eq(_small_datapath(pipe, self.i.payload.x))
         return m
 
