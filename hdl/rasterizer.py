@@ -112,14 +112,17 @@ class Rasterizer(wiring.Component):
     Members
     -------
     i : ``In(stream.Signature(StructLayout({...})))``
-        One setup record (``RasterizerParams.record_formats``: 4,836 bits at the
+        One setup record (``RasterizerParams.record_formats``: 4,842 bits at the
         defaults): ``y_start`` unsigned(pixel_bits), ``rows_upper``, ``rows_lower``
-        unsigned(pixel_bits + 1), ``dir`` 1 bit; for each edge ``l``, ``u``, ``b``:
+        unsigned(pixel_bits + 1), ``dir`` 1 bit, the row counts' flags
+        ``rows_upper_is0`` .. ``rows_lower_is2`` (``model.rasterizer.row_flags``) 1 bit
+        each; for each edge ``l``, ``u``, ``b``:
         ``x``, ``k`` signed(x_bits), ``e``, ``m``, ``md`` signed(err_bits); for each
         plane of ``PLANES``: ``edge``, ``col``, ``step``, ``dy``, ``inc0``, ``inc1``
         signed(acc_bits) (wrapping); ``a00 .. a21`` signed(matrix_bits), ``material``.
         A record must be a valid DDA (``rasterizer_model`` checks: 0 <= m < D = m - md,
-        -D <= e < 0, rows within 2**pixel_bits); otherwise the output is undefined.
+        -D <= e < 0, rows within 2**pixel_bits, flags equal to the counts' decode);
+        otherwise the output is undefined.
     state : ``In(StructLayout({"x_max": unsigned(pixel_bits)}))``
         Screen width - 1; spans are clamped to [0, x_max]. Hold it constant while
         records are in flight.
@@ -274,13 +277,16 @@ class Rasterizer(wiring.Component):
         # copies it was the stage's limit (8931743, seed 2: 6.82 ns, 4.60 of it routing)
         tl2 = sig(signed(E + 1), "t_long_ahead")
 
-        # the record's first row, from i
-        has_upper = ip.rows_upper != 0
+        # the record's first row, from i; its row counts decoded by the record's flags
+        # (model.rasterizer.row_flags): decoded here, the two 13-bit compares into the
+        # 22 control copies' state were the unit's limit (943f4b3: 6.57 ns, 5 LUTs)
+        has_upper = ~ip.rows_upper_is0
         rl_in = ip.rows_lower
-        load_busy = self.i.valid & (has_upper | (rl_in != 0))
-        last_load = Mux(has_upper, (ip.rows_upper == 1) & (rl_in == 0), rl_in == 1)
-        pre_last_load = Mux(has_upper, Mux(ip.rows_upper == 1, rl_in == 1,
-                                           (ip.rows_upper == 2) & (rl_in == 0)), rl_in == 2)
+        load_busy = self.i.valid & ~(ip.rows_upper_is0 & ip.rows_lower_is0)
+        last_load = Mux(has_upper, ip.rows_upper_is1 & ip.rows_lower_is0, ip.rows_lower_is1)
+        pre_last_load = Mux(has_upper, Mux(ip.rows_upper_is1, ip.rows_lower_is1,
+                                           ip.rows_upper_is2 & ip.rows_lower_is0),
+                            ip.rows_lower_is2)
         tl_in = sig(signed(E + 1), "t_long_in")
         gl_in = sig(signed(X + 1), "g_long_in")
         tu_in, tb_in = sig(signed(E + 1), "t_upper_in"), sig(signed(E + 1), "t_lower_in")
@@ -322,8 +328,8 @@ class Rasterizer(wiring.Component):
                 h["l_md"].eq(ip.l_md), h["b_k"].eq(ip.b_k), h["b_kp1"].eq(kp1(ip.b_k)),
                 h["b_m"].eq(ip.b_m), h["b_md"].eq(ip.b_md), h["b_x"].eq(ip.b_x),
                 h["b_g"].eq(gb_in), h["b_t"].eq(tb_in), h["rows_lower"].eq(rl_in),
-                h["rl_is0"].eq(rl_in == 0), h["rl_is1"].eq(rl_in == 1),
-                h["rl_is2"].eq(rl_in == 2), h["dir"].eq(ip.dir),
+                h["rl_is0"].eq(ip.rows_lower_is0), h["rl_is1"].eq(ip.rows_lower_is1),
+                h["rl_is2"].eq(ip.rows_lower_is2), h["dir"].eq(ip.dir),
             ]
         for pl in PLANES:
             with m.If(ctl[pl].i_ready):
@@ -336,7 +342,7 @@ class Rasterizer(wiring.Component):
                 m.d.sync += [
                     y.eq(ip.y_start), lower.eq(~has_upper),
                     left.eq(Mux(has_upper, ip.rows_upper, rl_in)),
-                    sw.eq(has_upper & (ip.rows_upper == 1)), pre_last.eq(pre_last_load),
+                    sw.eq(ip.rows_upper_is1), pre_last.eq(pre_last_load),
                     xl.eq(ip.l_x), gl.eq(gl_in), tl.eq(tl_in), tl2.eq(tl2_in),
                     xs.eq(Mux(has_upper, ip.u_x, ip.b_x)), gs.eq(Mux(has_upper, gu_in, gb_in)),
                     ts.eq(Mux(has_upper, tu_in, tb_in)),

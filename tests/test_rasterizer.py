@@ -9,6 +9,7 @@ from amaranth.sim import Simulator
 from hdl.rasterizer import RASTERIZER_LATENCY, Rasterizer
 from model.rasterizer import (
     PLANES,
+    ROW_FLAGS,
     RasterizerCycleModel,
     RasterizerParams,
     _record_list,
@@ -225,6 +226,14 @@ def test_model_rejects_bad_records():
         rasterizer_model(P, rec, fs.state)
     with pytest.raises(ValueError, match="state x_max has codes"):
         rasterizer_model(P, fs.records, {"x_max": 4096})
+    shapes, state = _every_row_shape(1)
+    for name, count, v in ROW_FLAGS:  # a flag that disagrees with its row count
+        rec = {k: a.copy() for k, a in shapes.items()}
+        t = int(np.argmax(rec[count] == v))
+        assert rec[count][t] == v
+        rec[name][t] = 0
+        with pytest.raises(ValueError, match=f"record {t}: {name} is 0 but {count} is {v}"):
+            rasterizer_model(P, rec, state)
 
 
 # (c) parameter validation
@@ -344,6 +353,41 @@ def test_rtl_cycle_exact_fast_handshakes():
     res = run_rtl_check(Rasterizer(), recs, state, p_valid=1.0, p_ready=1.0)
     _, clocks = run_cycle_model(P, recs, state)
     assert res["cycles"] == clocks
+
+
+def _every_row_shape(n_each=2):
+    """Records of every pair of row counts (upper, lower), each in 0, 1, 2, 3 or more,
+    (0, 0) excepted (setup drops a triangle without rows): ``n_each`` of each, picked
+    from random small triangles, in random order."""
+    fs = random_screen_triangles(np.random.default_rng(5), 3000, 16, 12, p=P)
+    r = fs.records
+    shape = np.minimum(r["rows_upper"], 3) * 4 + np.minimum(r["rows_lower"], 3)
+    pick = np.concatenate([np.nonzero(shape == s)[0][:n_each] for s in range(1, 16)])
+    assert len(pick) == 15 * n_each
+    pick = np.random.default_rng(6).permutation(pick)
+    return {k: v[pick] for k, v in r.items()}, fs.state
+
+
+def test_rtl_cycle_exact_every_row_shape():
+    """Every combination of the row-count flags the control decodes (no, one, two or
+    more rows in each half), with records back to back and with stalls."""
+    recs, state = _every_row_shape()
+    res = run_rtl_check(Rasterizer(), recs, state, p_valid=1.0, p_ready=1.0)
+    _, clocks = run_cycle_model(P, recs, state)
+    assert res["cycles"] == clocks
+    res = run_rtl_check(Rasterizer(), recs, state, seed=13, p_valid=0.7, p_ready=0.6)
+    assert res["stalled"] > 10
+
+
+def test_rtl_reads_the_row_flags():
+    """The control takes a record's rows from its flags: a record whose flags say one
+    row fewer in its upper half than its count is caught against the model."""
+    recs, state = _every_row_shape(1)
+    bad = {k: v.copy() for k, v in recs.items()}
+    t = int(np.argmax(recs["rows_upper"] == 2))
+    bad["rows_upper_is2"][t], bad["rows_upper_is1"][t] = 0, 1
+    with pytest.raises(AssertionError):
+        _run_mismatched(Rasterizer(), bad, recs, state)
 
 
 def test_rtl_cycle_exact_other_widths():
