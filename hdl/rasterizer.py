@@ -73,34 +73,20 @@ class _Control:
 
     def update(self, m, *, load_busy, last_load, last_step, rem_zero, cnt_one, o_ready):
         g = self.g
+        busy_n = Signal(name=f"{g}_busy_next")
+        r_valid_n = Signal(name=f"{g}_row_valid_next")
+        efree_n = Signal(name=f"{g}_emitter_free_next")
         s_valid_n = Signal(name=f"{g}_skid_valid_next")
-        m.d.comb += s_valid_n.eq((self.s_valid | self.active) & ~o_ready)
-
-        def next_state(e):
-            """busy, r_valid, efree, take and nbr of the next clock, given r_empty = e."""
-            st_en = self.nbr | e | self.take
-            r_free = ~self.r_valid | e | self.take
-            busy_n = Mux(st_en & self.lo, load_busy, self.busy)
-            r_valid_n = Mux(r_free, self.busy, self.r_valid)
-            efree_n = Mux(self.e_go, Mux(self.efree, ~self.r_valid | e | rem_zero, cnt_one),
-                          self.efree)
-            return {"busy": busy_n, "r_valid": r_valid_n, "efree": efree_n,
-                    "take": ~s_valid_n & efree_n, "nbr": ~busy_n | ~r_valid_n}
-
-        # r_empty is one register, shared by the 22 copies spread over the die: its route
-        # to a far copy is long (484ce18, seed 2: 2.90 ns), so it comes last, one LUT
-        # before each register (Shannon's expansion), the rest computed beside it for
-        # either value (kept wires, so that synthesis does not fold it back in: it put
-        # r_empty first of four LUTs, 6.45 ns)
-        when = {e: next_state(e) for e in (0, 1)}
-        for r in when[0]:
-            sides = []
-            for e in (0, 1):
-                w = Signal(name=f"{g}_{r}_next_if_empty{e}", attrs={"keep": 1})
-                m.d.comb += w.eq(when[e][r])
-                sides.append(w)
-            m.d.sync += getattr(self, r).eq(Mux(self.r_empty, sides[1], sides[0]))
-        m.d.sync += self.s_valid.eq(s_valid_n)
+        m.d.comb += [
+            busy_n.eq(Mux(self.i_ready, load_busy, self.busy)),
+            r_valid_n.eq(Mux(self.r_free, self.busy, self.r_valid)),
+            efree_n.eq(Mux(self.e_go, Mux(self.efree, ~self.r_valid | self.r_empty | rem_zero,
+                                          cnt_one), self.efree)),
+            s_valid_n.eq((self.s_valid | self.active) & ~o_ready),
+        ]
+        m.d.sync += [self.busy.eq(busy_n), self.r_valid.eq(r_valid_n),
+                     self.efree.eq(efree_n), self.s_valid.eq(s_valid_n),
+                     self.take.eq(~s_valid_n & efree_n), self.nbr.eq(~busy_n | ~r_valid_n)]
         with m.If(self.st_en):
             with m.If(self.lo):
                 m.d.sync += [self.last.eq(last_load), self.lo.eq(~load_busy | last_load)]
