@@ -31,7 +31,7 @@ class _Control:
 
     Registers: ``busy`` (the stepper holds a row), ``last`` (it is the record's last
     row), ``lo`` (``~busy | last``: the stepper's next load comes from ``i``),
-    ``r_valid`` (the row stage holds a row; ``r_empty``, shared, says it has no pixel),
+    ``r_valid`` (the row stage holds a row), ``r_empty`` (that row has no pixel),
     ``active`` (the emitter holds a fragment), ``efree`` (``~active`` or that fragment
     is its span's last), ``s_valid`` (the skid register holds a fragment that ``o`` did
     not take), and two registered products, ``take`` (``~s_valid & efree``: the emitter
@@ -39,8 +39,8 @@ class _Control:
     enable is one LUT of registers."""
 
     #: the registers of a copy (:meth:`Rasterizer.control_copies`)
-    REGISTERS = ("busy", "last", "lo", "r_valid", "active", "efree", "s_valid", "take",
-                 "nbr")
+    REGISTERS = ("busy", "last", "lo", "r_valid", "r_empty", "active", "efree", "s_valid",
+                 "take", "nbr")
 
     def __init__(self, g: str):
         self.g = g
@@ -48,6 +48,10 @@ class _Control:
         self.last = Signal(name=f"{g}_last_row")
         self.lo = Signal(name=f"{g}_last_or_idle", init=1)
         self.r_valid = Signal(name=f"{g}_row_valid")
+        #: a copy of its own: one shared register, broadcast to the 22 copies, was the
+        #: unit's limit once the row counts came decoded (484ce18, seed 2: 6.45 ns, 2.90
+        #: of it the route to a far copy)
+        self.r_empty = Signal(name=f"{g}_row_empty")
         self.active = Signal(name=f"{g}_active")
         self.efree = Signal(name=f"{g}_emitter_free", init=1)
         self.s_valid = Signal(name=f"{g}_skid_valid")
@@ -62,16 +66,16 @@ class _Control:
         #: ``i.ready``: the held record fields load
         self.i_ready = Signal(name=f"{g}_i_ready")
 
-    def wire(self, m: Module, r_empty):
-        self.r_empty = r_empty
+    def wire(self, m: Module):
         m.d.comb += [
             self.e_go.eq(~self.s_valid),
-            self.r_free.eq(~self.r_valid | r_empty | self.take),
-            self.st_en.eq(self.nbr | r_empty | self.take),  # ~busy | r_free
+            self.r_free.eq(~self.r_valid | self.r_empty | self.take),
+            self.st_en.eq(self.nbr | self.r_empty | self.take),  # ~busy | r_free
             self.i_ready.eq(self.st_en & self.lo),
         ]
 
-    def update(self, m, *, load_busy, last_load, last_step, rem_zero, cnt_one, o_ready):
+    def update(self, m, *, load_busy, last_load, last_step, row_empty, rem_zero, cnt_one,
+               o_ready):
         g = self.g
         busy_n = Signal(name=f"{g}_busy_next")
         r_valid_n = Signal(name=f"{g}_row_valid_next")
@@ -92,6 +96,8 @@ class _Control:
                 m.d.sync += [self.last.eq(last_load), self.lo.eq(~load_busy | last_load)]
             with m.Else():
                 m.d.sync += [self.last.eq(last_step), self.lo.eq(last_step)]
+        with m.If(self.r_free):
+            m.d.sync += self.r_empty.eq(row_empty)
         with m.If(self.take):
             m.d.sync += self.active.eq(self.r_valid & ~self.r_empty)
 
@@ -165,9 +171,9 @@ class Rasterizer(wiring.Component):
     is held in 22 identical copies (``_Control``, :data:`GROUPS`): one per plane (about
     500 flip-flops each), one each for the edge walk, its held record fields, the
     span's position and the triangle's constants; each copy's next state is computed
-    from its own registers, so Yosys keeps them apart. What all copies share (the row
-    decode of ``i``, the span's "empty", "one pixel" and "two pixels" flags, the next
-    row's "last", the long edge's next carry, ``o.ready``) is broadcast to them. The
+    from its own registers, so Yosys keeps them apart. What all copies share (the
+    record's row flags on ``i``, the span's sign bit, its "one pixel" and "two pixels"
+    flags, the next row's "last", the long edge's next carry, ``o.ready``) is broadcast to them. The
     longest carry chain between two registers is one 40-bit adder (a plane step, after
     a 2-input multiplexer), or one 33-bit DDA term (two in series, overlapping as they
     ripple, for the long edge's second row when a record loads).
@@ -228,10 +234,9 @@ class Rasterizer(wiring.Component):
         consts = p.constant_formats
         x_max = self.state.x_max
         ip = self.i.payload
-        r_empty = Signal(name="row_empty")  # the row stage's row has no pixel
         ctl = self._ctl
         for c in ctl.values():
-            c.wire(m, r_empty)
+            c.wire(m)
         ce, cs, cc = ctl["edge"], ctl["span"], ctl["const"]
         # -(x_max + 1), signed: x + nxm >= 0 is x > x_max
         nxm = Cat(~x_max, C(1, 1)).as_signed()
@@ -403,7 +408,7 @@ class Rasterizer(wiring.Component):
         r_const = {c: sig(_shape(f), f"row_{c}") for c, f in consts.items()}
         with m.If(cs.r_free):
             m.d.sync += [r_x.eq(Mux(d, a, b)[:PB]), r_rem.eq(diff[:PB]), r_y.eq(y),
-                         r_empty.eq(diff[X]), r_zero.eq(diff[:PB] == 0),
+                         r_zero.eq(diff[:PB] == 0),
                          r_one.eq(diff[:PB] == 1), r_dir.eq(d)]
         with m.If(cc.r_free):
             m.d.sync += [r_const[c].eq(hc[c]) for c in consts]
@@ -456,10 +461,10 @@ class Rasterizer(wiring.Component):
         # ---------------------------------------------------------------- control
         for c in ctl.values():
             c.update(m, load_busy=load_busy, last_load=last_load, last_step=pre_last,
-                     rem_zero=r_zero, cnt_one=ecnt_one, o_ready=self.o.ready)
+                     row_empty=diff[X], rem_zero=r_zero, cnt_one=ecnt_one, o_ready=self.o.ready)
         m.d.comb += [
             self.i.ready.eq(ce.i_ready),
             self.o.valid.eq(cs.s_valid | cs.active),
-            self.busy.eq(ce.busy | (cs.r_valid & ~r_empty) | cs.active | cs.s_valid),
+            self.busy.eq(ce.busy | (cs.r_valid & ~cs.r_empty) | cs.active | cs.s_valid),
         ]
         return m
