@@ -7,7 +7,7 @@ from amaranth.lib.wiring import In, Out
 from model.formats import PLANE_ACC_BITS, PLANE_FRAG_BITS
 from model.rasterizer import PLANES, RasterizerParams
 
-__all__ = ["RASTERIZER_LATENCY", "Rasterizer"]
+__all__ = ["RASTERIZER_LATENCY", "Rasterizer", "span_empty"]
 
 #: Clocks from a record's acceptance to its first fragment on ``o`` (when the unit is
 #: idle): the stepper loads the record, the row stage its first row, the emitter the span.
@@ -22,6 +22,17 @@ GROUPS = (*PLANES, "edge", "erec", "span", "const")
 
 def _shape(fmt):
     return signed(fmt.width) if fmt.signed else unsigned(fmt.width)
+
+
+def span_empty(d, xl_neg, xs_neg, gl_neg, gs_neg, l_lt_s, s_lt_l):
+    """Whether the row clamped to [0, x_max] has no pixel: a < b for the row stage's
+    a = min(long or short edge's x, x_max), b = max(the other's x, 0) (dir 1: a from the
+    long edge; dir 0: from the short one), from sign bits the stepper keeps (x < 0, and
+    g = x - x_max - 1 < 0, i.e. x <= x_max) and the two edges compared to each other
+    (``l_lt_s``: long x < short x; ``s_lt_l``), so that no multiplexer comes before a
+    carry chain. A bound clamped to x_max is never below 0, and x_max < x is g >= 0."""
+    return Mux(d, Mux(gl_neg, Mux(xs_neg, xl_neg, l_lt_s), ~gs_neg),
+               Mux(gs_neg, Mux(xl_neg, xs_neg, s_lt_l), ~gl_neg))
 
 
 class _Control:
@@ -393,6 +404,12 @@ class Rasterizer(wiring.Component):
             b.eq(Mux(d, Mux(xs[X - 1], 0, xs), Mux(xl[X - 1], 0, xl))),
             diff.eq(a - b),
         ]
+        # whether the span is empty (a < b) for the 22 copies' row-empty bits: from diff's
+        # sign, the clamp's multiplexers and the 15-bit chain came before the route to the
+        # farthest copy (4a6a037, seed 2: 6.56 ns, 4.02 of it before that route)
+        l_lt_s, s_lt_l = sig(1, "long_left_of_short"), sig(1, "short_left_of_long")
+        m.d.comb += [l_lt_s.eq(xl < xs), s_lt_l.eq(xs < xl)]
+        row_empty = span_empty(d, xl[X - 1], xs[X - 1], gl[X], gs[X], l_lt_s, s_lt_l)
         r_x, r_rem = sig(unsigned(PB), "row_x"), sig(unsigned(PB), "row_rem")
         r_y, r_dir = sig(unsigned(PB), "row_span_y"), sig(1, "row_dir")
         r_zero, r_one = sig(1, "row_rem_0"), sig(1, "row_rem_1")  # a span of 1, 2 pixels
@@ -461,7 +478,7 @@ class Rasterizer(wiring.Component):
         # ---------------------------------------------------------------- control
         for c in ctl.values():
             c.update(m, load_busy=load_busy, last_load=last_load, last_step=pre_last,
-                     row_empty=diff[X], rem_zero=r_zero, cnt_one=ecnt_one, o_ready=self.o.ready)
+                     row_empty=row_empty, rem_zero=r_zero, cnt_one=ecnt_one, o_ready=self.o.ready)
         m.d.comb += [
             self.i.ready.eq(ce.i_ready),
             self.o.valid.eq(cs.s_valid | cs.active),

@@ -4,9 +4,10 @@ import json
 
 import numpy as np
 import pytest
+from amaranth.hdl import Module, Mux, Signal, signed, unsigned
 from amaranth.sim import Simulator
 
-from hdl.rasterizer import RASTERIZER_LATENCY, Rasterizer
+from hdl.rasterizer import RASTERIZER_LATENCY, Rasterizer, span_empty
 from model.rasterizer import (
     PLANES,
     ROW_FLAGS,
@@ -388,6 +389,45 @@ def test_rtl_reads_the_row_flags():
     bad["rows_upper_is2"][t], bad["rows_upper_is1"][t] = 0, 1
     with pytest.raises(AssertionError):
         _run_mismatched(Rasterizer(), bad, recs, state)
+
+
+def test_span_empty_every_row():
+    """``span_empty``, the row-empty bit the control copies load, equals the clamped
+    span's a < b for every pair of edge positions (both signs, on and off screen), every
+    x_max and both directions, at x_bits 5, pixel_bits 4."""
+    X, PB = 5, 4
+    m = Module()
+    d, xl, xs = Signal(), Signal(signed(X)), Signal(signed(X))
+    x_max = Signal(unsigned(PB))
+    gl, gs = Signal(signed(X + 1)), Signal(signed(X + 1))
+    a, b = Signal(signed(X)), Signal(signed(X))
+    got, want = Signal(), Signal()
+    m.d.comb += [
+        gl.eq(xl - x_max - 1), gs.eq(xs - x_max - 1),
+        a.eq(Mux(d, Mux(gl[X], xl, x_max), Mux(gs[X], xs, x_max))),
+        b.eq(Mux(d, Mux(xs[X - 1], 0, xs), Mux(xl[X - 1], 0, xl))),
+        want.eq(a < b),
+        got.eq(span_empty(d, xl[X - 1], xs[X - 1], gl[X], gs[X], xl < xs, xs < xl)),
+    ]
+    seen = {0: 0, 1: 0}
+
+    async def bench(ctx):
+        for dv in (0, 1):
+            ctx.set(d, dv)
+            for mv in range(1 << PB):
+                ctx.set(x_max, mv)
+                for lv in range(-(1 << X - 1), 1 << X - 1):
+                    ctx.set(xl, lv)
+                    for sv in range(-(1 << X - 1), 1 << X - 1):
+                        ctx.set(xs, sv)
+                        w = ctx.get(want)
+                        assert ctx.get(got) == w, (dv, mv, lv, sv)
+                        seen[w] += 1
+
+    sim = Simulator(m)
+    sim.add_testbench(bench)
+    sim.run()
+    assert min(seen.values()) > 4000  # both outcomes, many times
 
 
 def test_rtl_cycle_exact_other_widths():
