@@ -7,7 +7,7 @@ from amaranth.lib.wiring import In, Out
 from model.formats import PLANE_ACC_BITS, PLANE_FRAG_BITS
 from model.rasterizer import PLANES, RasterizerParams
 
-__all__ = ["RASTERIZER_LATENCY", "Rasterizer", "span_empty"]
+__all__ = ["RASTERIZER_LATENCY", "Rasterizer"]
 
 #: Clocks from a record's acceptance to its first fragment on ``o`` (when the unit is
 #: idle): the stepper loads the record, the row stage its first row, the emitter the span.
@@ -24,17 +24,6 @@ def _shape(fmt):
     return signed(fmt.width) if fmt.signed else unsigned(fmt.width)
 
 
-def span_empty(d, xl_neg, xs_neg, gl_neg, gs_neg, l_lt_s, s_lt_l):
-    """Whether the row clamped to [0, x_max] has no pixel: a < b for the row stage's
-    a = min(long or short edge's x, x_max), b = max(the other's x, 0) (dir 1: a from the
-    long edge; dir 0: from the short one), from sign bits the stepper keeps (x < 0, and
-    g = x - x_max - 1 < 0, i.e. x <= x_max) and the two edges compared to each other
-    (``l_lt_s``: long x < short x; ``s_lt_l``), so that no multiplexer comes before a
-    carry chain. A bound clamped to x_max is never below 0, and x_max < x is g >= 0."""
-    return Mux(d, Mux(gl_neg, Mux(xs_neg, xl_neg, l_lt_s), ~gs_neg),
-               Mux(gs_neg, Mux(xl_neg, xs_neg, s_lt_l), ~gl_neg))
-
-
 class _Control:
     """One copy of the control state (every copy holds the same values; each drives
     the enables and multiplexer selects of its own group of registers only, and its
@@ -42,7 +31,7 @@ class _Control:
 
     Registers: ``busy`` (the stepper holds a row), ``last`` (it is the record's last
     row), ``lo`` (``~busy | last``: the stepper's next load comes from ``i``),
-    ``r_valid`` (the row stage holds a row), ``r_empty`` (that row has no pixel),
+    ``r_valid`` (the row stage holds a row; ``r_empty``, shared, says it has no pixel),
     ``active`` (the emitter holds a fragment), ``efree`` (``~active`` or that fragment
     is its span's last), ``s_valid`` (the skid register holds a fragment that ``o`` did
     not take), and two registered products, ``take`` (``~s_valid & efree``: the emitter
@@ -50,8 +39,8 @@ class _Control:
     enable is one LUT of registers."""
 
     #: the registers of a copy (:meth:`Rasterizer.control_copies`)
-    REGISTERS = ("busy", "last", "lo", "r_valid", "r_empty", "active", "efree", "s_valid",
-                 "take", "nbr")
+    REGISTERS = ("busy", "last", "lo", "r_valid", "active", "efree", "s_valid", "take",
+                 "nbr")
 
     def __init__(self, g: str):
         self.g = g
@@ -59,10 +48,6 @@ class _Control:
         self.last = Signal(name=f"{g}_last_row")
         self.lo = Signal(name=f"{g}_last_or_idle", init=1)
         self.r_valid = Signal(name=f"{g}_row_valid")
-        #: a copy of its own: one shared register, broadcast to the 22 copies, was the
-        #: unit's limit once the row counts came decoded (484ce18, seed 2: 6.45 ns, 2.90
-        #: of it the route to a far copy)
-        self.r_empty = Signal(name=f"{g}_row_empty")
         self.active = Signal(name=f"{g}_active")
         self.efree = Signal(name=f"{g}_emitter_free", init=1)
         self.s_valid = Signal(name=f"{g}_skid_valid")
@@ -77,16 +62,16 @@ class _Control:
         #: ``i.ready``: the held record fields load
         self.i_ready = Signal(name=f"{g}_i_ready")
 
-    def wire(self, m: Module):
+    def wire(self, m: Module, r_empty):
+        self.r_empty = r_empty
         m.d.comb += [
             self.e_go.eq(~self.s_valid),
-            self.r_free.eq(~self.r_valid | self.r_empty | self.take),
-            self.st_en.eq(self.nbr | self.r_empty | self.take),  # ~busy | r_free
+            self.r_free.eq(~self.r_valid | r_empty | self.take),
+            self.st_en.eq(self.nbr | r_empty | self.take),  # ~busy | r_free
             self.i_ready.eq(self.st_en & self.lo),
         ]
 
-    def update(self, m, *, load_busy, last_load, last_step, row_empty, rem_zero, cnt_one,
-               o_ready):
+    def update(self, m, *, load_busy, last_load, last_step, rem_zero, cnt_one, o_ready):
         g = self.g
         busy_n = Signal(name=f"{g}_busy_next")
         r_valid_n = Signal(name=f"{g}_row_valid_next")
@@ -107,8 +92,6 @@ class _Control:
                 m.d.sync += [self.last.eq(last_load), self.lo.eq(~load_busy | last_load)]
             with m.Else():
                 m.d.sync += [self.last.eq(last_step), self.lo.eq(last_step)]
-        with m.If(self.r_free):
-            m.d.sync += self.r_empty.eq(row_empty)
         with m.If(self.take):
             m.d.sync += self.active.eq(self.r_valid & ~self.r_empty)
 
@@ -129,17 +112,14 @@ class Rasterizer(wiring.Component):
     Members
     -------
     i : ``In(stream.Signature(StructLayout({...})))``
-        One setup record (``RasterizerParams.record_formats``: 4,842 bits at the
+        One setup record (``RasterizerParams.record_formats``: 4,836 bits at the
         defaults): ``y_start`` unsigned(pixel_bits), ``rows_upper``, ``rows_lower``
-        unsigned(pixel_bits + 1), ``dir`` 1 bit, the row counts' flags
-        ``rows_upper_is0`` .. ``rows_lower_is2`` (``model.rasterizer.row_flags``) 1 bit
-        each; for each edge ``l``, ``u``, ``b``:
+        unsigned(pixel_bits + 1), ``dir`` 1 bit; for each edge ``l``, ``u``, ``b``:
         ``x``, ``k`` signed(x_bits), ``e``, ``m``, ``md`` signed(err_bits); for each
         plane of ``PLANES``: ``edge``, ``col``, ``step``, ``dy``, ``inc0``, ``inc1``
         signed(acc_bits) (wrapping); ``a00 .. a21`` signed(matrix_bits), ``material``.
         A record must be a valid DDA (``rasterizer_model`` checks: 0 <= m < D = m - md,
-        -D <= e < 0, rows within 2**pixel_bits, flags equal to the counts' decode);
-        otherwise the output is undefined.
+        -D <= e < 0, rows within 2**pixel_bits); otherwise the output is undefined.
     state : ``In(StructLayout({"x_max": unsigned(pixel_bits)}))``
         Screen width - 1; spans are clamped to [0, x_max]. Hold it constant while
         records are in flight.
@@ -182,9 +162,9 @@ class Rasterizer(wiring.Component):
     is held in 22 identical copies (``_Control``, :data:`GROUPS`): one per plane (about
     500 flip-flops each), one each for the edge walk, its held record fields, the
     span's position and the triangle's constants; each copy's next state is computed
-    from its own registers, so Yosys keeps them apart. What all copies share (the
-    record's row flags on ``i``, the span's sign bit, its "one pixel" and "two pixels"
-    flags, the next row's "last", the long edge's next carry, ``o.ready``) is broadcast to them. The
+    from its own registers, so Yosys keeps them apart. What all copies share (the row
+    decode of ``i``, the span's "empty", "one pixel" and "two pixels" flags, the next
+    row's "last", the long edge's next carry, ``o.ready``) is broadcast to them. The
     longest carry chain between two registers is one 40-bit adder (a plane step, after
     a 2-input multiplexer), or one 33-bit DDA term (two in series, overlapping as they
     ripple, for the long edge's second row when a record loads).
@@ -245,9 +225,10 @@ class Rasterizer(wiring.Component):
         consts = p.constant_formats
         x_max = self.state.x_max
         ip = self.i.payload
+        r_empty = Signal(name="row_empty")  # the row stage's row has no pixel
         ctl = self._ctl
         for c in ctl.values():
-            c.wire(m)
+            c.wire(m, r_empty)
         ce, cs, cc = ctl["edge"], ctl["span"], ctl["const"]
         # -(x_max + 1), signed: x + nxm >= 0 is x > x_max
         nxm = Cat(~x_max, C(1, 1)).as_signed()
@@ -293,16 +274,13 @@ class Rasterizer(wiring.Component):
         # copies it was the stage's limit (8931743, seed 2: 6.82 ns, 4.60 of it routing)
         tl2 = sig(signed(E + 1), "t_long_ahead")
 
-        # the record's first row, from i; its row counts decoded by the record's flags
-        # (model.rasterizer.row_flags): decoded here, the two 13-bit compares into the
-        # 22 control copies' state were the unit's limit (943f4b3: 6.57 ns, 5 LUTs)
-        has_upper = ~ip.rows_upper_is0
+        # the record's first row, from i
+        has_upper = ip.rows_upper != 0
         rl_in = ip.rows_lower
-        load_busy = self.i.valid & ~(ip.rows_upper_is0 & ip.rows_lower_is0)
-        last_load = Mux(has_upper, ip.rows_upper_is1 & ip.rows_lower_is0, ip.rows_lower_is1)
-        pre_last_load = Mux(has_upper, Mux(ip.rows_upper_is1, ip.rows_lower_is1,
-                                           ip.rows_upper_is2 & ip.rows_lower_is0),
-                            ip.rows_lower_is2)
+        load_busy = self.i.valid & (has_upper | (rl_in != 0))
+        last_load = Mux(has_upper, (ip.rows_upper == 1) & (rl_in == 0), rl_in == 1)
+        pre_last_load = Mux(has_upper, Mux(ip.rows_upper == 1, rl_in == 1,
+                                           (ip.rows_upper == 2) & (rl_in == 0)), rl_in == 2)
         tl_in = sig(signed(E + 1), "t_long_in")
         gl_in = sig(signed(X + 1), "g_long_in")
         tu_in, tb_in = sig(signed(E + 1), "t_upper_in"), sig(signed(E + 1), "t_lower_in")
@@ -344,8 +322,8 @@ class Rasterizer(wiring.Component):
                 h["l_md"].eq(ip.l_md), h["b_k"].eq(ip.b_k), h["b_kp1"].eq(kp1(ip.b_k)),
                 h["b_m"].eq(ip.b_m), h["b_md"].eq(ip.b_md), h["b_x"].eq(ip.b_x),
                 h["b_g"].eq(gb_in), h["b_t"].eq(tb_in), h["rows_lower"].eq(rl_in),
-                h["rl_is0"].eq(ip.rows_lower_is0), h["rl_is1"].eq(ip.rows_lower_is1),
-                h["rl_is2"].eq(ip.rows_lower_is2), h["dir"].eq(ip.dir),
+                h["rl_is0"].eq(rl_in == 0), h["rl_is1"].eq(rl_in == 1),
+                h["rl_is2"].eq(rl_in == 2), h["dir"].eq(ip.dir),
             ]
         for pl in PLANES:
             with m.If(ctl[pl].i_ready):
@@ -358,7 +336,7 @@ class Rasterizer(wiring.Component):
                 m.d.sync += [
                     y.eq(ip.y_start), lower.eq(~has_upper),
                     left.eq(Mux(has_upper, ip.rows_upper, rl_in)),
-                    sw.eq(ip.rows_upper_is1), pre_last.eq(pre_last_load),
+                    sw.eq(has_upper & (ip.rows_upper == 1)), pre_last.eq(pre_last_load),
                     xl.eq(ip.l_x), gl.eq(gl_in), tl.eq(tl_in), tl2.eq(tl2_in),
                     xs.eq(Mux(has_upper, ip.u_x, ip.b_x)), gs.eq(Mux(has_upper, gu_in, gb_in)),
                     ts.eq(Mux(has_upper, tu_in, tb_in)),
@@ -404,12 +382,6 @@ class Rasterizer(wiring.Component):
             b.eq(Mux(d, Mux(xs[X - 1], 0, xs), Mux(xl[X - 1], 0, xl))),
             diff.eq(a - b),
         ]
-        # whether the span is empty (a < b) for the 22 copies' row-empty bits: from diff's
-        # sign, the clamp's multiplexers and the 15-bit chain came before the route to the
-        # farthest copy (4a6a037, seed 2: 6.56 ns, 4.02 of it before that route)
-        l_lt_s, s_lt_l = sig(1, "long_left_of_short"), sig(1, "short_left_of_long")
-        m.d.comb += [l_lt_s.eq(xl < xs), s_lt_l.eq(xs < xl)]
-        row_empty = span_empty(d, xl[X - 1], xs[X - 1], gl[X], gs[X], l_lt_s, s_lt_l)
         r_x, r_rem = sig(unsigned(PB), "row_x"), sig(unsigned(PB), "row_rem")
         r_y, r_dir = sig(unsigned(PB), "row_span_y"), sig(1, "row_dir")
         r_zero, r_one = sig(1, "row_rem_0"), sig(1, "row_rem_1")  # a span of 1, 2 pixels
@@ -425,7 +397,7 @@ class Rasterizer(wiring.Component):
         r_const = {c: sig(_shape(f), f"row_{c}") for c, f in consts.items()}
         with m.If(cs.r_free):
             m.d.sync += [r_x.eq(Mux(d, a, b)[:PB]), r_rem.eq(diff[:PB]), r_y.eq(y),
-                         r_zero.eq(diff[:PB] == 0),
+                         r_empty.eq(diff[X]), r_zero.eq(diff[:PB] == 0),
                          r_one.eq(diff[:PB] == 1), r_dir.eq(d)]
         with m.If(cc.r_free):
             m.d.sync += [r_const[c].eq(hc[c]) for c in consts]
@@ -478,10 +450,10 @@ class Rasterizer(wiring.Component):
         # ---------------------------------------------------------------- control
         for c in ctl.values():
             c.update(m, load_busy=load_busy, last_load=last_load, last_step=pre_last,
-                     row_empty=row_empty, rem_zero=r_zero, cnt_one=ecnt_one, o_ready=self.o.ready)
+                     rem_zero=r_zero, cnt_one=ecnt_one, o_ready=self.o.ready)
         m.d.comb += [
             self.i.ready.eq(ce.i_ready),
             self.o.valid.eq(cs.s_valid | cs.active),
-            self.busy.eq(ce.busy | (cs.r_valid & ~cs.r_empty) | cs.active | cs.s_valid),
+            self.busy.eq(ce.busy | (cs.r_valid & ~r_empty) | cs.active | cs.s_valid),
         ]
         return m

@@ -33,12 +33,7 @@ the other side. Horizontal edges need no DDA: rows are those with Y0 <= Yc < Y2 
 top edge's row is kept, a bottom edge's row is not), the upper half being the rows
 with Yc < Y1. Rows above and below the screen are clipped by the host (``y_start``,
 ``rows_upper``, ``rows_lower``; ``b`` starts at row ``y_start + rows_upper``); columns
-are clamped in hardware to [0, ``x_max``] on every row. With the row counts the record
-carries their decode, ``row_flags``: whether each count is 0, 1 or 2
-(``rows_upper_is0`` .. ``rows_lower_is2``, :data:`ROW_FLAGS`), so that the unit's
-control takes a record from one LUT of register bits instead of two 13-bit compares
-(the decode into the control's copies was the unit's timing limit, 943f4b3).
-``_check_records`` rejects a record whose flags disagree with its counts.
+are clamped in hardware to [0, ``x_max``] on every row.
 
 Attributes. Every attribute is a *plane* in wide fixed point, ``acc_bits`` (A = 40)
 two's-complement bits that wrap (adds only, nothing rounds, so the walk is exact and
@@ -99,7 +94,6 @@ __all__ = [
     "PLANE_ATTRIBUTE",
     "PLANE_FIELDS",
     "PLANE_FORMAT",
-    "ROW_FLAGS",
     "RasterizerCycleModel",
     "RasterizerParams",
     "accuracy",
@@ -111,7 +105,6 @@ __all__ = [
     "rasterizer_model",
     "rasterizer_reference",
     "rasterizer_state",
-    "row_flags",
     "run_cycle_model",
     "walk_rows",
 ]
@@ -137,17 +130,6 @@ EDGES = ("l", "u", "b")
 EDGE_FIELDS = ("x", "k", "e", "m", "md")
 #: The per-triangle bump matrix A (3x2), a<row><column>: column 0 is +du, 1 is +dv.
 MATRIX_FIELDS = ("a00", "a10", "a20", "a01", "a11", "a21")
-#: The record's decode of its row counts: (field, count, value), the field being 1
-#: exactly when ``rows_<count>`` equals ``value``.
-ROW_FLAGS = tuple((f"rows_{half}_is{v}", f"rows_{half}", v)
-                  for half in ("upper", "lower") for v in (0, 1, 2))
-
-
-def row_flags(rows_upper, rows_lower) -> dict:
-    """The record's row-count flags (:data:`ROW_FLAGS`) for arrays of row counts."""
-    counts = {"rows_upper": np.asarray(rows_upper, dtype=np.int64),
-              "rows_lower": np.asarray(rows_lower, dtype=np.int64)}
-    return {name: (counts[count] == v).astype(np.int64) for name, count, v in ROW_FLAGS}
 
 
 @dataclass(frozen=True)
@@ -200,7 +182,6 @@ class RasterizerParams:
              "rows_upper": Fixed(self.row_bits, 0, False),
              "rows_lower": Fixed(self.row_bits, 0, False),
              "dir": Fixed(1, 0, False)}
-        f.update({name: Fixed(1, 0, False) for name, _, _ in ROW_FLAGS})
         for e in EDGES:
             f[f"{e}_x"] = Fixed(self.x_bits, 0, True)
             f[f"{e}_k"] = Fixed(self.x_bits, 0, True)
@@ -279,12 +260,6 @@ def _check_records(p: RasterizerParams, records: dict) -> dict:
                 f"record {t}: edge {e!r} is not a valid DDA (need D = m - md in "
                 f"[1, 2^{p.err_bits - 1}], 0 <= m < D, -D <= e < 0; got m={rec[f'{e}_m'][t]}, "
                 f"md={rec[f'{e}_md'][t]}, e={rec[f'{e}_e'][t]})")
-    for name, count, v in ROW_FLAGS:
-        bad = rec[name] != (rec[count] == v)
-        if bad.any():
-            t = int(np.argmax(bad))
-            raise ValueError(f"record {t}: {name} is {rec[name][t]} but {count} is "
-                             f"{rec[count][t]} (model.rasterizer.row_flags gives the flags)")
     end = rec["y_start"] + rec["rows_upper"] + rec["rows_lower"]
     if (end > 1 << p.pixel_bits).any():
         t = int(np.argmax(end > 1 << p.pixel_bits))

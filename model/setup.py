@@ -90,7 +90,6 @@ from model.rasterizer import (
     PLANES,
     RasterizerParams,
     rasterizer_state,
-    row_flags,
 )
 from model.scene import ATTRIBUTES
 
@@ -274,7 +273,6 @@ def setup_triangles(sub, w, values, modes, width, height, constants, *,
     T = sel.size
 
     rec = {"y_start": ys, "rows_upper": ym - ys, "rows_lower": ye - ym}
-    rec.update(row_flags(rec["rows_upper"], rec["rows_lower"]))
     # long edge on the left (dir 0) when V1 is right of it
     d = ((X[:, 1] - X[:, 0]) * (Y[:, 2] - Y[:, 0]) - (X[:, 2] - X[:, 0]) * (Y[:, 1] - Y[:, 0]) <= 0)
     d = d.astype(np.int64)

@@ -90,7 +90,6 @@ from amaranth.lib import data, wiring
 from hdl.arctan import ARCTAN_LATENCY
 from model.lighting import OUTPUT_CREDITS
 from model.lighting import STATE_SETTLE as _LIGHTING_SETTLE
-from model.rasterizer import row_flags
 from tb.formal import (
     CONTROL_ARGS,
     Bench,
@@ -233,9 +232,7 @@ class OneRowRecords(wiring.Component):
             else:
                 m.d.comb += mine[path].eq(value)
         rec = core.i.payload
-        fixed = {"rows_upper": 1, "rows_lower": 0, "dir": 0, "l_x": 0}
-        fixed.update({k: int(v) for k, v in row_flags(1, 0).items()})
-        for k, v in fixed.items():
+        for k, v in (("rows_upper", 1), ("rows_lower", 0), ("dir", 0), ("l_x", 0)):
             m.d.comb += rec[k].eq(v)
         m.d.comb += rec.u_x.eq((1 << (len(rec.u_x) - 1)) - 1)
         return m
@@ -611,19 +608,12 @@ def _depth_test(b: Bench, transparent: bool) -> None:
 
 # ------------------------------------------------------------------- rasterizer
 
-def _has_rows(record):
-    """The record has a row, as the unit reads it: from its row-count flags
-    (``model.rasterizer.row_flags``; a record whose flags disagree with its counts is
-    not valid, and the flags are what the control takes)."""
-    return ~(record.rows_upper_is0 & record.rows_lower_is0)
-
-
 def rasterizer_flow(b: Bench) -> None:
     """No fragment without a record with rows taken since the unit was last idle;
     idle (``busy`` low) means no fragment and ready for a record."""
     r = b.dut
     i, o = r.i, r.o
-    rows = _has_rows(i.payload)
+    rows = (i.payload.rows_upper != 0) | (i.payload.rows_lower != 0)
     pending = Signal(name="record_pending")
     b.m.d.sync += pending.eq((_accepted(i) & rows) | (pending & r.busy))
     with b.m.If(o.valid):
@@ -1000,7 +990,7 @@ def top_flow(b: Bench) -> None:
     with b.m.If(o.valid):
         b.check(n >= 1, "top: no output without a fragment in flight")
     rec = rast.i  # the records as the rasterizer takes them
-    rows = _has_rows(rec.payload)
+    rows = (rec.payload.rows_upper != 0) | (rec.payload.rows_lower != 0)
     pending = Signal(name="record_pending")
     b.m.d.sync += pending.eq((_accepted(rec) & rows) | (pending & rast.busy))
     with b.m.If(rast.o.valid):

@@ -4,13 +4,11 @@ import json
 
 import numpy as np
 import pytest
-from amaranth.hdl import Module, Mux, Signal, signed, unsigned
 from amaranth.sim import Simulator
 
-from hdl.rasterizer import RASTERIZER_LATENCY, Rasterizer, span_empty
+from hdl.rasterizer import RASTERIZER_LATENCY, Rasterizer
 from model.rasterizer import (
     PLANES,
-    ROW_FLAGS,
     RasterizerCycleModel,
     RasterizerParams,
     _record_list,
@@ -227,14 +225,6 @@ def test_model_rejects_bad_records():
         rasterizer_model(P, rec, fs.state)
     with pytest.raises(ValueError, match="state x_max has codes"):
         rasterizer_model(P, fs.records, {"x_max": 4096})
-    shapes, state = _every_row_shape(1)
-    for name, count, v in ROW_FLAGS:  # a flag that disagrees with its row count
-        rec = {k: a.copy() for k, a in shapes.items()}
-        t = int(np.argmax(rec[count] == v))
-        assert rec[count][t] == v
-        rec[name][t] = 0
-        with pytest.raises(ValueError, match=f"record {t}: {name} is 0 but {count} is {v}"):
-            rasterizer_model(P, rec, state)
 
 
 # (c) parameter validation
@@ -370,64 +360,14 @@ def _every_row_shape(n_each=2):
 
 
 def test_rtl_cycle_exact_every_row_shape():
-    """Every combination of the row-count flags the control decodes (no, one, two or
-    more rows in each half), with records back to back and with stalls."""
+    """Every combination of row counts the control decodes (no, one, two or more rows
+    in each half), with records back to back and with stalls."""
     recs, state = _every_row_shape()
     res = run_rtl_check(Rasterizer(), recs, state, p_valid=1.0, p_ready=1.0)
     _, clocks = run_cycle_model(P, recs, state)
     assert res["cycles"] == clocks
     res = run_rtl_check(Rasterizer(), recs, state, seed=13, p_valid=0.7, p_ready=0.6)
     assert res["stalled"] > 10
-
-
-def test_rtl_reads_the_row_flags():
-    """The control takes a record's rows from its flags: a record whose flags say one
-    row fewer in its upper half than its count is caught against the model."""
-    recs, state = _every_row_shape(1)
-    bad = {k: v.copy() for k, v in recs.items()}
-    t = int(np.argmax(recs["rows_upper"] == 2))
-    bad["rows_upper_is2"][t], bad["rows_upper_is1"][t] = 0, 1
-    with pytest.raises(AssertionError):
-        _run_mismatched(Rasterizer(), bad, recs, state)
-
-
-def test_span_empty_every_row():
-    """``span_empty``, the row-empty bit the control copies load, equals the clamped
-    span's a < b for every pair of edge positions (both signs, on and off screen), every
-    x_max and both directions, at x_bits 5, pixel_bits 4."""
-    X, PB = 5, 4
-    m = Module()
-    d, xl, xs = Signal(), Signal(signed(X)), Signal(signed(X))
-    x_max = Signal(unsigned(PB))
-    gl, gs = Signal(signed(X + 1)), Signal(signed(X + 1))
-    a, b = Signal(signed(X)), Signal(signed(X))
-    got, want = Signal(), Signal()
-    m.d.comb += [
-        gl.eq(xl - x_max - 1), gs.eq(xs - x_max - 1),
-        a.eq(Mux(d, Mux(gl[X], xl, x_max), Mux(gs[X], xs, x_max))),
-        b.eq(Mux(d, Mux(xs[X - 1], 0, xs), Mux(xl[X - 1], 0, xl))),
-        want.eq(a < b),
-        got.eq(span_empty(d, xl[X - 1], xs[X - 1], gl[X], gs[X], xl < xs, xs < xl)),
-    ]
-    seen = {0: 0, 1: 0}
-
-    async def bench(ctx):
-        for dv in (0, 1):
-            ctx.set(d, dv)
-            for mv in range(1 << PB):
-                ctx.set(x_max, mv)
-                for lv in range(-(1 << X - 1), 1 << X - 1):
-                    ctx.set(xl, lv)
-                    for sv in range(-(1 << X - 1), 1 << X - 1):
-                        ctx.set(xs, sv)
-                        w = ctx.get(want)
-                        assert ctx.get(got) == w, (dv, mv, lv, sv)
-                        seen[w] += 1
-
-    sim = Simulator(m)
-    sim.add_testbench(bench)
-    sim.run()
-    assert min(seen.values()) > 4000  # both outcomes, many times
 
 
 def test_rtl_cycle_exact_other_widths():
