@@ -32,8 +32,9 @@ AQ_FORMAT = Fixed(AQ_BITS, 0, True)
 #: Clocks from a rasterizer fragment to its WC fragment.
 PERSPECTIVE_LATENCY = 13
 
-#: Registers of the divider's mantissa, each the operand of a share of the 17 products.
-MANT_COPIES = 4
+#: Registers of the divider's mantissa, and of the clamp's bounds +-Qc, each for a share
+#: of the 17 planes.
+FANOUT_COPIES = 4
 
 #: The normalising shift's low lz bits, its count within an 8-bit group, applied a clock
 #: after the multiples of 8 (stage 4).
@@ -170,11 +171,11 @@ class Perspective(wiring.Component):
         qr2 = pipe.reg(qn2[M - Wr:], name="qr2")
         # 3..8: 1/Qr ~= mant 2**-(Fr + shift)
         # (Qr has its top bit set, or is 0: the divider need not normalise it again)
-        # the mantissa in MANT_COPIES registers, each for some of the 17 products: one
+        # the mantissa in FANOUT_COPIES registers, each for some of the 17 products: one
         # register's route to the farthest MULT18X18D was the stage's limit (5386915,
         # router2, seed 2: 8.82 ns of routing on that one net)
         mant8s, shift8, _ = reciprocal_stages(m, pipe, qr2, p.recip, prefix="recip",
-                                              normalized=True, mant_copies=MANT_COPIES)
+                                              normalized=True, mant_copies=FANOUT_COPIES)
         low10 = pipe.delay(shift8 == Wr - 1, 2, name="low")  # shift is Wr or Wr - 1
         # Qc = 0 iff the top group of Qc << 8 g is 0: an OR of 8 register bits (Qc's
         # compare with 0 out of q's register, a carry chain, was the stage's limit at
@@ -193,17 +194,23 @@ class Perspective(wiring.Component):
         low_mask2 = pipe.reg(low_maskc1 >> fine1, name="low_mask2", shape=unsigned(drop - 1))
         # the bounds +-Qc and the shift counts, each in one register that the planes'
         # copies take (a copy a clock later, 0 for a linear plane)
-        qc1 = pipe.reg(qc0, name="qc1")
-        nqc1 = pipe.reg(-qc0, name="nqc1", shape=signed(M + 1))
+        # (FANOUT_COPIES copies of each, for a share of the planes each: one register's
+        # fan-out to the 17 planes' clamps was the stage's limit, 5aef307, router2, seed
+        # 3: nqc1 into a plane's v2, 6.90 ns, 6.15 of it routing)
+        qc1s = [pipe.reg(qc0, name=f"qc1_{k}", keep=True) for k in range(FANOUT_COPIES)]
+        nqc1s = [pipe.reg(-qc0, name=f"nqc1_{k}", shape=signed(M + 1), keep=True)
+                 for k in range(FANOUT_COPIES)]
         g1 = pipe.reg(g0, name="g1")
         fine2 = pipe.reg(fine1, name="fine2")
 
         # stages 1-6, per plane
         hom = {pl: self.state[PLANE_ATTRIBUTE[pl]] for pl in ATTR_PLANES}
         v6, flag6 = {}, {}
-        for pl in ATTR_PLANES:
+        for n, pl in enumerate(ATTR_PLANES):
             fmt = PLANE_FORMAT[pl]
             aq = ip[pl]
+            share = n * FANOUT_COPIES // len(ATTR_PLANES)
+            qc1, nqc1 = qc1s[share], nqc1s[share]
             # 1, 2: homogeneous: clamp to [-Qc, Qc] (|V_norm| <= 1; -Qc is M+1 bits
             # signed); linear: the plane as it is. One register chain serves both modes.
             # Each bound is the sign of one sum, not a compare behind a negation (two
@@ -277,7 +284,7 @@ class Perspective(wiring.Component):
             fmt = PLANE_FORMAT[pl]
             # 9, 10: (A q) * (1/q), 18 signed x 18 unsigned, in a DSP block with its
             # input and output registers; the linear result waits
-            mant8 = mant8s[n * MANT_COPIES // len(ATTR_PLANES)]
+            mant8 = mant8s[n * FANOUT_COPIES // len(ATTR_PLANES)]  # its share, as qc1's
             prod10 = pipe.mul(v8[pl][:AQ_BITS].as_signed(), mant8, name=f"{pl}_prod10")
             lin12 = pipe.delay(v8[pl][:fmt.width], 4, name=f"{pl}_lin")
             # 11, 12: round to the format (shift k, or k - 1 when the divider's shift is
