@@ -198,7 +198,11 @@ class Perspective(wiring.Component):
         # fan-out to the 17 planes' clamps was the stage's limit, 5aef307, router2, seed
         # 3: nqc1 into a plane's v2, 6.90 ns, 6.15 of it routing)
         qc1s = [pipe.reg(qc0, name=f"qc1_{k}", keep=True) for k in range(FANOUT_COPIES)]
-        nqc1s = [pipe.reg(-qc0, name=f"nqc1_{k}", shape=signed(M + 1), keep=True)
+        # (-Qc as the negation of q's low bits, no multiplexer before its carry chain:
+        # with it, the limit was q's sign through that multiplexer into the chain,
+        # 6870b5f, seed 2: 5.53 ns. For q < 0 the value is not -Qc = 0, and no output
+        # depends on it then: every homogeneous plane is 0 and flagged, zero12.)
+        nqc1s = [pipe.reg(-qpos0, name=f"nqc1_{k}", shape=signed(M + 1), keep=True)
                  for k in range(FANOUT_COPIES)]
         g1 = pipe.reg(g0, name="g1")
         fine2 = pipe.reg(fine1, name="fine2")
