@@ -32,8 +32,7 @@ AQ_FORMAT = Fixed(AQ_BITS, 0, True)
 #: Clocks from a rasterizer fragment to its WC fragment.
 PERSPECTIVE_LATENCY = 13
 
-#: Registers of the divider's mantissa, and of the clamp's bounds +-Qc, each for a share
-#: of the 17 planes.
+#: Registers of the clamp's bounds +-Qc, each for a share of the 17 planes.
 FANOUT_COPIES = 4
 
 #: The normalising shift's low lz bits, its count within an 8-bit group, applied a clock
@@ -171,11 +170,11 @@ class Perspective(wiring.Component):
         qr2 = pipe.reg(qn2[M - Wr:], name="qr2")
         # 3..8: 1/Qr ~= mant 2**-(Fr + shift)
         # (Qr has its top bit set, or is 0: the divider need not normalise it again)
-        # the mantissa in FANOUT_COPIES registers, each for some of the 17 products: one
-        # register's route to the farthest MULT18X18D was the stage's limit (5386915,
-        # router2, seed 2: 8.82 ns of routing on that one net)
-        mant8s, shift8, _ = reciprocal_stages(m, pipe, qr2, p.recip, prefix="recip",
-                                              normalized=True, mant_copies=FANOUT_COPIES)
+        # (one register of the mantissa for the 17 products: in FANOUT_COPIES registers,
+        # their loads from the divider's last carry chain were the limit, 6870b5f, seed
+        # 1: 171.6 MHz against 208.7 at 5386915, 5.83 ns)
+        mant8, shift8, _ = reciprocal_stages(m, pipe, qr2, p.recip, prefix="recip",
+                                             normalized=True)
         low10 = pipe.delay(shift8 == Wr - 1, 2, name="low")  # shift is Wr or Wr - 1
         # Qc = 0 iff the top group of Qc << 8 g is 0: an OR of 8 register bits (Qc's
         # compare with 0 out of q's register, a carry chain, was the stage's limit at
@@ -284,11 +283,10 @@ class Perspective(wiring.Component):
         # stages 9-12, per plane
         overs = []
         results = {}
-        for n, pl in enumerate(ATTR_PLANES):
+        for pl in ATTR_PLANES:
             fmt = PLANE_FORMAT[pl]
             # 9, 10: (A q) * (1/q), 18 signed x 18 unsigned, in a DSP block with its
             # input and output registers; the linear result waits
-            mant8 = mant8s[n * FANOUT_COPIES // len(ATTR_PLANES)]  # its share, as qc1's
             prod10 = pipe.mul(v8[pl][:AQ_BITS].as_signed(), mant8, name=f"{pl}_prod10")
             lin12 = pipe.delay(v8[pl][:fmt.width], 4, name=f"{pl}_lin")
             # 11, 12: round to the format (shift k, or k - 1 when the divider's shift is

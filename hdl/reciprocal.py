@@ -118,7 +118,7 @@ class Reciprocal(wiring.Component):
 
 
 def reciprocal_stages(m, pipe: StallPipeline, q, p: ReciprocalParams, *, prefix="recip",
-                      normalized=False, mant_copies=1):
+                      normalized=False):
     """The divider's datapath inside another unit's pipeline.
 
     Takes ``q`` at stage 0 and returns the registered ``(mant, shift, zero)`` of stage
@@ -130,13 +130,7 @@ def reciprocal_stages(m, pipe: StallPipeline, q, p: ReciprocalParams, *, prefix=
     ``normalized``: the caller guarantees that q has its top bit set or is 0. Then the
     leading-zero count and the shifts are left out, the same results: lz is 0 for such
     a q, and for q = 0 the zero flag decides ``mant`` and ``shift`` alone.
-
-    ``mant_copies`` > 1: ``mant`` is a list of that many registers of the same value,
-    kept apart in synthesis (``pipe.reg(keep=True)``), so that a caller with many
-    products of it can split their fan-out.
     """
-    if mant_copies < 1:
-        raise ValueError(f"mant_copies must be at least 1, not {mant_copies}")
     F, G, D, W = p.out_frac, p.table_frac, p.dx_bits, p.width
     if len(q) != W:
         raise ValueError(f"q is {len(q)} bits, the divider was built for {W}")
@@ -195,9 +189,5 @@ def reciprocal_stages(m, pipe: StallPipeline, q, p: ReciprocalParams, *, prefix=
     carry = r[F + 1]  # 2.0 becomes 1.0 one binade up
     mant = Mux(zero5, (1 << (F + 1)) - 1, Mux(carry, 1 << F, r[:F + 1]))
     shift = Mux(zero5, 0, Mux(carry, wl1_5, wl5))
-    if mant_copies == 1:
-        mant6 = reg(mant, "mant6", unsigned(F + 1))
-    else:
-        mant6 = [pipe.reg(mant, name=f"{prefix}_mant6_{k}", shape=unsigned(F + 1), keep=True)
-                 for k in range(mant_copies)]
-    return mant6, reg(shift, "shift6", unsigned(p.shift_bits)), reg(zero5, "zero6")
+    return (reg(mant, "mant6", unsigned(F + 1)), reg(shift, "shift6", unsigned(p.shift_bits)),
+            reg(zero5, "zero6"))

@@ -88,26 +88,3 @@ def test_rtl_cycle_exact_other_widths(kwargs):
     inputs = {"q": np.concatenate([edge_inputs(p)["q"],
                                    random_inputs(p, np.random.default_rng(3), 1500)["q"]])}
     run_cycle_check(dut, inputs, reciprocal_model(p, inputs), seed=4, p_valid=0.9, p_ready=0.5)
-
-
-def test_stages_mant_copies():
-    """``mant_copies``: that many kept registers of the mantissa (the perspective unit
-    splits its 17 products over them); fewer than one is refused."""
-    from amaranth.hdl import Module, Signal
-
-    from hdl.pipeline import StallPipeline
-    from hdl.reciprocal import RECIPROCAL_LATENCY, reciprocal_stages
-    from model.reciprocal import ReciprocalParams
-
-    class _S:
-        def __init__(self):
-            self.valid, self.ready = Signal(), Signal()
-
-    p = ReciprocalParams()
-    m = Module()
-    pipe = StallPipeline(m, _S(), _S(), RECIPROCAL_LATENCY)
-    mants, _, _ = reciprocal_stages(m, pipe, Signal(p.width), p, mant_copies=3)
-    assert len({id(s) for s in mants}) == 3
-    assert all(s.attrs.get("keep") == 1 and len(s) == p.out_frac + 1 for s in mants)
-    with pytest.raises(ValueError, match="mant_copies must be at least 1"):
-        reciprocal_stages(m, pipe, Signal(p.width), p, mant_copies=0)
