@@ -191,11 +191,11 @@ class Perspective(wiring.Component):
         low_maskc1 = pipe.reg(((1 << (drop - 1)) - 1) >> (g0 * group), name="low_maskc1",
                               shape=unsigned(drop - 1))
         low_mask2 = pipe.reg(low_maskc1 >> fine1, name="low_mask2", shape=unsigned(drop - 1))
-        # the bounds +-Qc and the shift counts, each in one register that the planes'
-        # copies take (a copy a clock later, 0 for a linear plane)
-        # (FANOUT_COPIES copies of each, for a share of the planes each: one register's
-        # fan-out to the 17 planes' clamps was the stage's limit, 5aef307, router2, seed
-        # 3: nqc1 into a plane's v2, 6.90 ns, 6.15 of it routing)
+        # the bounds +-Qc, each in FANOUT_COPIES registers for a share of the planes (one
+        # register's fan-out to the 17 planes' clamps was the stage's limit, 5aef307,
+        # router2, seed 3: nqc1 into a plane's v2, 6.90 ns, 6.15 of it routing); the
+        # shift counts each in one register that the planes' copies take (a copy a
+        # clock later, 0 for a linear plane)
         qc1s = [pipe.reg(qc0, name=f"qc1_{k}", keep=True) for k in range(FANOUT_COPIES)]
         # (-Qc as the negation of q's low bits, no multiplexer before its carry chain:
         # with it, the limit was q's sign through that multiplexer into the chain,
