@@ -346,23 +346,18 @@ def test_rtl_cycle_exact_fast_handshakes():
     assert res["cycles"] == clocks
 
 
-def _every_row_shape(n_each=2):
-    """Records of every pair of row counts (upper, lower), each in 0, 1, 2, 3 or more,
-    (0, 0) excepted (setup drops a triangle without rows): ``n_each`` of each, picked
-    from random small triangles, in random order."""
-    fs = random_screen_triangles(np.random.default_rng(5), 3000, 16, 12, p=P)
-    r = fs.records
-    shape = np.minimum(r["rows_upper"], 3) * 4 + np.minimum(r["rows_lower"], 3)
-    pick = np.concatenate([np.nonzero(shape == s)[0][:n_each] for s in range(1, 16)])
-    assert len(pick) == 15 * n_each
-    pick = np.random.default_rng(6).permutation(pick)
-    return {k: v[pick] for k, v in r.items()}, fs.state
-
-
 def test_rtl_cycle_exact_every_row_shape():
     """Every combination of row counts the control decodes (no, one, two or more rows
-    in each half), with records back to back and with stalls."""
-    recs, state = _every_row_shape()
+    in each half; (0, 0) excepted, setup drops a triangle without rows), two records of
+    each picked from random small triangles, in random order, back to back and with
+    stalls."""
+    fs = random_screen_triangles(np.random.default_rng(5), 3000, 16, 12, p=P)
+    r, state = fs.records, fs.state
+    shape = np.minimum(r["rows_upper"], 3) * 4 + np.minimum(r["rows_lower"], 3)
+    pick = np.concatenate([np.nonzero(shape == s)[0][:2] for s in range(1, 16)])
+    assert len(pick) == 15 * 2
+    pick = np.random.default_rng(6).permutation(pick)
+    recs = {k: v[pick] for k, v in r.items()}
     res = run_rtl_check(Rasterizer(), recs, state, p_valid=1.0, p_ready=1.0)
     _, clocks = run_cycle_model(P, recs, state)
     assert res["cycles"] == clocks
